@@ -1,0 +1,131 @@
+"""Car and pedestrian moves, the action mask, collisions and the goal test.
+
+Every random quantity enters as an explicit uniform draw in [0, 1), so a test can feed the draws
+recorded from the original simulator and compare step for step. All functions work on one env;
+``jax.vmap`` them for many.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxcross.types import (
+    ACTION_MOVES,
+    CAR_H,
+    CAR_START,
+    CAR_W,
+    FOOTPATH_RECT,
+    GOAL_POINT,
+    NOOP,
+    PED_H,
+    PED_SPAWN,
+    PED_W,
+    ROAD_RECT,
+    SCREEN_H,
+    SCREEN_W,
+    EnvParams,
+)
+
+_MOVES = jnp.asarray(ACTION_MOVES)
+_HALF = jnp.array([CAR_W // 2, CAR_H // 2], jnp.int32)
+
+
+def car_move(action: jax.Array) -> jax.Array:
+    """Displacement int32[2] of an action id (0..24)."""
+    return _MOVES[action]
+
+
+def action_mask(car: jax.Array) -> jax.Array:
+    """bool[25]: a move is valid iff the car centre after it stays on screen; no-op always."""
+    centre = car + _HALF + _MOVES
+    inside = (centre[:, 0] >= 0) & (centre[:, 0] < SCREEN_W)
+    inside &= (centre[:, 1] >= 0) & (centre[:, 1] < SCREEN_H)
+    return inside.at[NOOP].set(True)
+
+
+def overlaps(a_left, a_top, a_w, a_h, b_rect) -> jax.Array:
+    """Strict overlap of rect a with the constant rect ``b_rect``: touching edges do not count."""
+    bl, bt, bw, bh = b_rect
+    return (a_left < bl + bw) & (bl < a_left + a_w) & (a_top < bt + bh) & (bt < a_top + a_h)
+
+
+def on_road(car: jax.Array) -> jax.Array:
+    """The car strictly overlaps the road or the footpath."""
+    return overlaps(car[0], car[1], CAR_W, CAR_H, ROAD_RECT) | overlaps(
+        car[0], car[1], CAR_W, CAR_H, FOOTPATH_RECT
+    )
+
+
+def collides(car: jax.Array, ped: jax.Array, ped_present: jax.Array) -> jax.Array:
+    """The car rect strictly overlaps a present pedestrian's rect."""
+    hit = (car[0] < ped[0] + PED_W) & (ped[0] < car[0] + CAR_W)
+    hit &= (car[1] < ped[1] + PED_H) & (ped[1] < car[1] + CAR_H)
+    return hit & ped_present
+
+
+def reached_goal(car: jax.Array, direction: jax.Array) -> jax.Array:
+    """The goal point lies inside the car rect (left ≤ gx < left + 60, top ≤ gy < top + 30)."""
+    goal = goal_point(direction)
+    return (car[0] <= goal[0]) & (goal[0] < car[0] + CAR_W) & (car[1] <= goal[1]) & (
+        goal[1] < car[1] + CAR_H
+    )
+
+
+def goal_point(direction: jax.Array) -> jax.Array:
+    return jnp.asarray(GOAL_POINT)[direction]
+
+
+def car_start(direction: jax.Array) -> jax.Array:
+    return jnp.asarray(CAR_START)[direction]
+
+
+def ped_fully_on_screen(ped: jax.Array) -> jax.Array:
+    return (ped[0] >= 0) & (ped[1] >= 0) & (ped[0] + PED_W <= SCREEN_W) & (
+        ped[1] + PED_H <= SCREEN_H
+    )
+
+
+def spawn_pedestrian(draws: jax.Array, dtype=jnp.float32) -> jax.Array:
+    """Top-left (320 + 4u₁ − 2, 420 + 4u₂ − 2) truncated to integers, from two uniform draws."""
+    spawn = jnp.asarray(PED_SPAWN, dtype) + 4.0 * draws.astype(dtype) - 2.0
+    return jnp.trunc(spawn)
+
+
+def reference_ped_step(ped: jax.Array, draw: jax.Array) -> jax.Array:
+    """The original random pedestrian, bit for bit (in float64).
+
+    Move up 2 px to (X, Y), then rotate (X, Y) about the screen origin by ε = (2u − 1)/50 using
+    φ = atan(|Y| / |X|) — the signs are lost, as in the original — and round half to even.
+    If X = Y = 0 it moves by (+1, +1) instead.
+    """
+    eps = (2.0 * draw - 1.0) / 50.0
+    x, y = ped[0], ped[1] - 2.0
+    r = jnp.sqrt(x * x + y * y)
+    safe_x = jnp.where(x == 0, 1.0, jnp.abs(x))
+    phi = jnp.where(x == 0, jnp.pi / 2, jnp.arctan(jnp.abs(y) / safe_x))
+    rotated = jnp.stack([jnp.round(r * jnp.cos(phi + eps)), jnp.round(r * jnp.sin(phi + eps))])
+    at_origin = (x == 0) & (y == 0)
+    return jnp.where(at_origin, ped + 1.0, rotated)
+
+
+def heading_ped_step(
+    ped: jax.Array, heading: jax.Array, draw: jax.Array, params: EnvParams
+) -> tuple[jax.Array, jax.Array]:
+    """The paper's pedestrian: exactly ``ped_speed`` px per step along a heading that random-walks
+    around "up", bounded by ``ped_max_heading``, so a car at speed 3 can always escape."""
+    turn = (2.0 * draw - 1.0) * params.ped_turn
+    new_heading = jnp.clip(heading + turn, -params.ped_max_heading, params.ped_max_heading)
+    step = params.ped_speed * jnp.stack([jnp.sin(new_heading), -jnp.cos(new_heading)])
+    return ped + step.astype(ped.dtype), new_heading.astype(heading.dtype)
+
+
+def random_ped_step(
+    ped: jax.Array, heading: jax.Array, draw: jax.Array, params: EnvParams
+) -> tuple[jax.Array, jax.Array]:
+    """One random-pedestrian step under the params' pedestrian model."""
+    return jax.lax.cond(
+        params.ped_model == 0,
+        lambda: (reference_ped_step(ped, draw).astype(ped.dtype), heading),
+        lambda: heading_ped_step(ped, heading, draw, params),
+    )

@@ -1,0 +1,151 @@
+"""Types and fixed geometry of the crossing world.
+
+Coordinates are screen pixels, x to the right, y down; a rect is (left, top, width, height).
+
+* ``EnvState``  — everything the dynamics need, explicit (no hidden Python state).
+* ``EnvParams`` — everything the presets, the 125 reward variants and the two reward kinds differ
+  in, as traced leaves: a stacked ``EnvParams`` (leading batch axis on every leaf) serves all of
+  them with one compiled step.
+* ``Observation`` — ``features`` float32[14] and ``action_mask`` bool[25].
+
+Observation layout (raw pixels, as the original simulator)::
+
+    [car left, car top, 60, 30,  0, 0, 0, 0,  ped left, ped top, 16, 25,  goal x, goal y]
+
+The four zeros are an unused second-vehicle slot; the pedestrian block is all zeros once the
+pedestrian has left the screen.
+
+Actions: ``a < 24`` moves in direction ``a % 8`` at speed ``a // 8 + 1`` px; 24 is the no-op.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+SCREEN_W, SCREEN_H = 640, 480
+ROAD_RECT = (0, 192, 640, 96)
+FOOTPATH_RECT = (288, 0, 64, 480)
+CAR_W, CAR_H = 60, 30
+PED_W, PED_H = 16, 25
+NUM_ACTIONS = 25
+NOOP = 24
+OBS_SIZE = 14
+
+LEFT_TO_RIGHT, RIGHT_TO_LEFT = 0, 1
+DIRECTION_NAMES = ("left_to_right", "right_to_left")
+# Per direction: the car's starting top-left and its goal point. The original shifted the start
+# 60 px in y as well as x by a broadcasting slip, so the cars ride on the road's edges.
+CAR_START = np.array([[60, 265], [580, 185]], dtype=np.int32)
+GOAL_POINT = np.array([[640, 280], [0, 200]], dtype=np.int32)
+PED_SPAWN = (320, 420)  # spawn top-left before the ±2 px noise
+
+# Unit displacement per direction index: down, down-left, left, up-left, up, up-right, right,
+# down-right (y grows downwards).
+DIRECTIONS = np.array(
+    [[0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1], [1, 0], [1, 1]], dtype=np.int32
+)
+# Displacement of every action, shape (25, 2): speed = a // 8 + 1, the no-op moves nothing.
+ACTION_MOVES = np.concatenate(
+    [np.tile(DIRECTIONS, (3, 1)) * np.repeat(np.arange(1, 4), 8)[:, None], np.zeros((1, 2))]
+).astype(np.int32)
+
+REWARD_KINDS = ("shaped", "fixed")
+PED_MODELS = ("reference", "heading")  # the original's rotation quirk, or the paper's 2 px walk
+
+
+class Observation(NamedTuple):
+    """What the agent sees: 14 raw numbers and which of the 25 actions are valid."""
+
+    features: jax.Array  # float32[14]
+    action_mask: jax.Array  # bool[25]
+
+
+@struct.dataclass
+class EnvState:
+    """The full state of one crossing episode."""
+
+    car: jax.Array  # int32[2] car top-left
+    last_move: jax.Array  # int32[2] displacement of the last car move (zeros at reset)
+    ped: jax.Array  # float[2] pedestrian top-left
+    ped_heading: jax.Array  # float[] pedestrian heading, radians from "up" (heading model only)
+    ped_present: jax.Array  # bool[] False once the pedestrian has left the screen
+    direction: jax.Array  # int32[] LEFT_TO_RIGHT or RIGHT_TO_LEFT
+    time: jax.Array  # int32[] steps taken
+
+
+@struct.dataclass
+class EnvParams:
+    """Traced parameters: presets, reward variants and reward kinds differ only in these.
+
+    Every leaf is an array so that ``jax.tree.map(jnp.stack, ...)`` of many params is a valid
+    batch for ``jax.vmap``. Build them with ``paper_params`` / ``reference_params``.
+    """
+
+    exponents: jax.Array  # float[3] utility exponents (speed, position, steering)
+    shaped: jax.Array  # bool[] shaped reward (True) or fixed reward (False)
+    collision_reward: jax.Array  # float[] reward of a collision step (-inf in reference)
+    offroad_cost: jax.Array  # float[] added off road: shaped -1, fixed -2 (-3 → -5)
+    offroad_masks_collision: jax.Array  # bool[] reference quirk: off road, a collision costs
+    #                                      only the off-road cost
+    fixed_step_reward: jax.Array  # float[] fixed reward per step on road (-3)
+    goal_p_value: jax.Array  # float[] reference quirk: p on the goal step (640); NaN = no swap
+    fixed_goal_reward: jax.Array  # float[] reference fixed goal reward (106.83); NaN = none
+    goal_bonus: jax.Array  # float[2] per direction, added on the goal step (paper)
+    clip_position: jax.Array  # bool[] clip p to (0, 1] (paper) instead of the NaN fallback
+    time_limit: jax.Array  # int32[2] per direction: the episode ends when time reaches it
+    timeout_terminal: jax.Array  # bool[] a time-out is a termination (reference), else truncation
+    ped_model: jax.Array  # int32[] index into PED_MODELS
+    ped_speed: jax.Array  # float[] px per step (heading model)
+    ped_turn: jax.Array  # float[] max heading change per step, radians (heading model)
+    ped_max_heading: jax.Array  # float[] bound on |heading| around "up", radians (heading model)
+
+
+# The shape of one (unstacked) EnvParams leaf, for validating stacked pytrees.
+PARAM_LEAF_SHAPES = {
+    "exponents": (3,),
+    "goal_bonus": (2,),
+    "time_limit": (2,),
+}
+
+
+def check_params(params: EnvParams, batch_ndim: int = 0) -> tuple[int, ...]:
+    """Check that every leaf has its per-env shape behind ``batch_ndim`` shared batch axes.
+
+    Returns the batch shape. Raises ``ValueError`` naming the first leaf that does not fit, so
+    a wrongly stacked pytree fails here, not deep inside ``jax.vmap``.
+    """
+    if not isinstance(params, EnvParams):
+        raise TypeError(f"expected EnvParams, got {type(params).__name__}")
+    batch: tuple[int, ...] | None = None
+    for name in EnvParams.__dataclass_fields__:
+        leaf = jnp.shape(getattr(params, name))
+        want = PARAM_LEAF_SHAPES.get(name, ())
+        if len(leaf) != batch_ndim + len(want) or tuple(leaf[batch_ndim:]) != want:
+            raise ValueError(
+                f"EnvParams.{name} has shape {leaf}; expected {batch_ndim} batch axes followed by "
+                f"{want}"
+            )
+        if batch is None:
+            batch = tuple(leaf[:batch_ndim])
+        elif tuple(leaf[:batch_ndim]) != batch:
+            raise ValueError(
+                f"EnvParams.{name} has batch shape {tuple(leaf[:batch_ndim])}, but earlier leaves "
+                f"have {batch}: stack every leaf of every params the same way"
+            )
+    return batch or ()
+
+
+def stack_params(params: list[EnvParams]) -> EnvParams:
+    """Stack params along a new leading axis (the variant axis) for ``jax.vmap``."""
+    if not params:
+        raise ValueError("stack_params needs at least one EnvParams")
+    for p in params:
+        check_params(p)
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *params)
+
+
