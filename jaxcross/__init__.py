@@ -28,7 +28,7 @@ _EXPORTS = {
     ),
     "jaxcross.env": (
         "reset", "reset_to", "step", "step_with_draws", "step_with_pedestrian", "step_auto",
-        "observe", "initial_state", "KEYBOARD_SPAWN",
+        "observe", "initial_state", "KEYBOARD_SPAWN", "step_auto_with_draws", "advance",
     ),
     "jaxcross.actions": ("move_to_action", "moves_to_actions"),
 }

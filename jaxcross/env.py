@@ -151,14 +151,29 @@ def step_with_pedestrian(state: EnvState, action, ped_move, params: EnvParams):
     return advance(state, action, ped, state.ped_heading, params)
 
 
+AUTO_RESET_DRAWS = 4  # pedestrian step, direction, spawn x, spawn y
+
+
+def step_auto_with_draws(state: EnvState, action, draws, params: EnvParams):
+    """``step_auto`` with its four uniform draws given explicitly (one pedestrian step, then the
+    direction and the spawn of the next episode). Training loops draw these for every env at
+    once, which is much cheaper on a CPU than splitting a key per env per step."""
+    draws = jnp.asarray(draws, _float())
+    obs, stepped, reward, terminated, truncated, info = step_with_draws(
+        state, action, draws[0], params
+    )
+    direction = (draws[1] >= 0.5).astype(jnp.int32)
+    fresh = initial_state(direction, dynamics.spawn_pedestrian(draws[2:], _float()), params)
+    done = terminated | truncated
+    next_state = jax.tree.map(lambda new, old: jnp.where(done, new, old), fresh, stepped)
+    next_obs = jax.tree.map(
+        lambda new, old: jnp.where(done, new, old), observe(fresh), obs
+    )
+    return next_obs, next_state, reward, terminated, truncated, {**info, "final_obs": obs}
+
+
 def step_auto(key: jax.Array, state: EnvState, action, params: EnvParams):
     """``step`` that resets finished episodes; ``info["final_obs"]`` keeps the last observation
     of the finished episode for the learner, the returned obs is then the new episode's first."""
-    k_step, k_reset = jax.random.split(key)
-    obs, stepped, reward, terminated, truncated, info = step(k_step, state, action, params)
-    obs_reset, state_reset = reset(k_reset, params)
-    done = terminated | truncated
-    pick = lambda fresh, old: jnp.where(done, fresh, old)  # noqa: E731
-    next_state = jax.tree.map(pick, state_reset, stepped)
-    next_obs = jax.tree.map(pick, obs_reset, obs)
-    return next_obs, next_state, reward, terminated, truncated, {**info, "final_obs": obs}
+    draws = jax.random.uniform(key, (AUTO_RESET_DRAWS,), _float())
+    return step_auto_with_draws(state, action, draws, params)

@@ -107,9 +107,11 @@ class QNetwork:
         input_scale: np.ndarray,
         name: str = "",
     ):
-        self.layers = [(np.asarray(w, np.float32), np.asarray(b, np.float32)) for w, b in layers]
-        self.input_shift = np.asarray(input_shift, np.float32)
-        self.input_scale = np.asarray(input_scale, np.float32)
+        # float64 arithmetic: the stored float32 weights are exact in it, and the result no
+        # longer depends on how BLAS blocks a single row versus a batch.
+        self.layers = [(np.asarray(w, np.float64), np.asarray(b, np.float64)) for w, b in layers]
+        self.input_shift = np.asarray(input_shift, np.float64)
+        self.input_scale = np.asarray(input_scale, np.float64)
         self.name = name
         self.n_inputs = self.layers[0][0].shape[1]
         self.n_actions = self.layers[-1][0].shape[0]
@@ -119,7 +121,7 @@ class QNetwork:
         return f"QNetwork({self.name!r}, layers={sizes})"
 
     def q_values(self, features: Any) -> np.ndarray:
-        """Q-values, float32: (n_inputs,) -> (n_actions,), (B, n_inputs) -> (B, n_actions)."""
+        """Q-values, float64: (n_inputs,) -> (n_actions,), (B, n_inputs) -> (B, n_actions)."""
         x = _features(features, self.n_inputs)
         h = (x - self.input_shift) * self.input_scale
         last = len(self.layers) - 1
@@ -146,7 +148,7 @@ class QNetwork:
         ``mode="softmax"``: the original study's sampling: with probability ``epsilon`` a uniform
         valid action, otherwise a sample from softmax(Q / temperature) over valid actions.
         """
-        q = self.q_values(features).astype(np.float64)
+        q = self.q_values(features)
         valid = _mask(mask, q.shape)
         if mode == "greedy":
             a = np.argmax(np.where(valid, q, -np.inf), axis=-1)
@@ -182,8 +184,9 @@ class Zoo:
         """True when the file matched a whole-file sha256 in its manifest."""
         self._by_name = {m.name: m for m in models}
         net = manifest["network"]
-        self._shift = np.asarray(net["input_shift"], np.float32)
-        self._scale = np.asarray(net["input_scale"], np.float32)
+        self._shift = np.asarray(net["input_shift"], np.float64)
+        self._scale = np.asarray(net["input_scale"], np.float64)
+        self._weights64: dict[str, np.ndarray] | None = None
         self._n_layers = len(net["layers"]) - 1
 
     @property
@@ -235,16 +238,18 @@ class Zoo:
         raise ZooError(f"{self.path}: no fixed-reward model")
 
     def stacked_q_values(self, features: Any) -> np.ndarray:
-        """Q-values of every model: (n_inputs,) -> (M, n_actions), (B, n_inputs) -> (B, M, A)."""
+        """Q-values of every model, float64: (n_inputs,) -> (M, A), (B, n_inputs) -> (B, M, A)."""
+        if self._weights64 is None:
+            self._weights64 = {k: v.astype(np.float64) for k, v in self.weights.items()}
         x = _features(features, self._shift.shape[0])
         h = (x - self._shift) * self._scale
         for k in range(self._n_layers):
-            w, b = self.weights[f"layer{k}.weight"], self.weights[f"layer{k}.bias"]
+            w, b = self._weights64[f"layer{k}.weight"], self._weights64[f"layer{k}.bias"]
             spec = "...i,moi->...mo" if k == 0 else "...mi,moi->...mo"
             h = np.einsum(spec, h, w) + b
             if k < self._n_layers - 1:
                 h = np.maximum(h, 0.0)
-        return h.astype(np.float32, copy=False)
+        return h
 
     def _resolve(self, name: str) -> ModelInfo | None:
         if name in self._by_name:
@@ -298,6 +303,10 @@ def save(
         arr = np.asarray(weights[name])
         if arr.dtype != np.float32:
             raise ValueError(f"tensor {name!r} is {arr.dtype}, must be float32")
+        if arr.ndim >= 1 and arr.shape[0] != len(entries):
+            raise ValueError(
+                f"tensor {name!r} stacks {arr.shape[0]} models but {len(entries)} are listed"
+            )
         if arr.shape != expected[name]:
             raise ValueError(
                 f"tensor {name!r} has shape {list(arr.shape)}, expected {list(expected[name])} "
@@ -596,6 +605,11 @@ def _check_tensors(weights_path: Path, tensors: dict, layers: list[int], n: int)
     if extra:
         raise ZooError(f"weights file {weights_path}: unexpected tensors: {', '.join(extra)}")
     for name, shape in expected.items():
+        if tensors[name].ndim >= 1 and tensors[name].shape[0] != n:
+            raise ZooError(
+                f"weights file {weights_path}: tensor {name!r} stacks {tensors[name].shape[0]} "
+                f"models but its manifest lists {n}"
+            )
         if tensors[name].shape != shape:
             raise ZooError(
                 f"weights file {weights_path}: tensor {name!r} has shape "
@@ -763,7 +777,7 @@ def _features(features: Any, n_inputs: int) -> np.ndarray:
         raise ValueError(
             f"features must have shape ({n_inputs},) or (B, {n_inputs}), not {x.shape}"
         )
-    return x.astype(np.float32, copy=False)
+    return x.astype(np.float64, copy=False)
 
 
 def _mask(mask: Any, q_shape: tuple[int, ...]) -> np.ndarray:
