@@ -36,13 +36,16 @@ METRIC_LABELS = {
     "steps_to_goal": "steps to goal",
     "mean_speed": "mean speed (px/step)",
     "mean_heading_change": "mean heading change (rad)",
+    "times_chosen": "times chosen",
+    "n_participants": "participants",
 }
 _RATE_METRICS = {"goal_rate", "collision_rate", "timeout_rate"}
 
 
-def new_figure(width: float, height: float) -> Figure:
-    """A Figure bound to an Agg canvas, independent of pyplot."""
-    fig = Figure(figsize=(width, height), layout="constrained")
+def new_figure(width: float, height: float, layout: str | None = "constrained") -> Figure:
+    """A Figure bound to an Agg canvas, independent of pyplot (``layout=None`` for figures with
+    many panels, where constrained layout is slow)."""
+    fig = Figure(figsize=(width, height), layout=layout)
     FigureCanvasAgg(fig)
     return fig
 
@@ -192,13 +195,18 @@ def plot_variant_heatmaps(
     scale per metric. Missing variants are grey. Returns the PNG path."""
     models = list(models)
     metrics = list(metrics)
-    fig = new_figure(14.0, 2.9 * len(metrics) + (0.5 if title else 0.0))
-    axes = fig.subplots(len(metrics), 5, squeeze=False)
+    height = 2.75 * len(metrics) + (0.45 if title else 0.15)
+    fig = new_figure(14.0, height, layout=None)
+    grid = fig.add_gridspec(len(metrics), 6, width_ratios=[1, 1, 1, 1, 1, 0.07], wspace=0.35,
+                            hspace=0.5, left=0.06, right=0.96, bottom=0.55 / height,
+                            top=1 - (0.75 if title else 0.35) / height)
+    axes = np.array([[fig.add_subplot(grid[r, c]) for c in range(5)]
+                     for r in range(len(metrics))])
     if title:
-        fig.suptitle(title)
+        fig.suptitle(title, y=1 - 0.12 / height, va="top")
     for row, metric in enumerate(metrics):
-        grid = variant_grid_values(models, metric)
-        finite = grid[np.isfinite(grid)]
+        grid_values = variant_grid_values(models, metric)
+        finite = grid_values[np.isfinite(grid_values)]
         if metric in _RATE_METRICS:
             vmin, vmax = 0.0, 1.0
         elif finite.size:
@@ -210,14 +218,14 @@ def plot_variant_heatmaps(
         image = None
         for col in range(5):
             ax = axes[row, col]
-            panel = np.ma.masked_invalid(grid[col])
+            panel = np.ma.masked_invalid(grid_values[col])
             ax.set_facecolor("#d0d0d0")
             image = ax.imshow(panel, origin="lower", cmap=cmap, vmin=vmin, vmax=vmax,
                               aspect="equal")
             span = vmax - vmin
             for i in range(5):
                 for j in range(5):
-                    v = grid[col, i, j]
+                    v = grid_values[col, i, j]
                     if math.isfinite(v):
                         light = (v - vmin) / span < 0.55 if span else True
                         ax.text(j, i, _fmt_cell(v), ha="center", va="center", fontsize=6.5,
@@ -228,5 +236,5 @@ def plot_variant_heatmaps(
             if col == 0:
                 ax.set_ylabel(f"{METRIC_LABELS.get(metric, metric)}\nposition θ", fontsize=8)
             ax.set_title(f"speed θ = {THETAS[col]}", fontsize=9)
-        fig.colorbar(image, ax=list(axes[row]), shrink=0.85, pad=0.01)
+        fig.colorbar(image, cax=fig.add_subplot(grid[row, 5]))
     return save_figure(fig, path)

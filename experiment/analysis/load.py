@@ -1,0 +1,407 @@
+"""Reading and validating session folders.
+
+``load_sessions(dir)`` reads every ``dir/<participant>/`` (``trials.csv`` + ``session.json``),
+checks it against the data contract and returns the usable trials as one column-wise
+``Dataset`` plus a list of ``Problem`` s naming every session that was not used as-is:
+
+* ``bad`` — skipped entirely: ``trials.csv`` or ``session.json`` missing or unreadable, missing
+  columns, a value out of range, duplicate or non-contiguous trial numbers, a participant name
+  that does not match the folder, more trials than the design, or marked finished with trials
+  missing.
+* ``partial`` — fewer trials than the design and not finished; kept, and each analysis uses
+  such a session only where it has the trials that analysis needs (every table says how many
+  partial sessions it holds).
+* ``excluded`` — valid, but its design (blocks × trials per block) differs from the majority's,
+  so its trial numbers do not mean the same thing; skipped.
+* ``warning`` — used, with something worth knowing (missing trajectory files, unexpected extra
+  columns, a complete session whose finished flag is unset).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+from experiment.analysis import schema
+
+INT_COLUMNS = ("block", "trial", "trial_in_block", "steps", "rating_av")
+FLOAT_COLUMNS = ("theta_speed", "theta_position", "theta_steering", "rating_speed",
+                 "rating_position", "rating_steering", "rt_safety_s", "rt_av_s",
+                 "min_distance_px")
+MAX_ERRORS_SHOWN = 3
+
+
+class AnalysisError(Exception):
+    """Input the analysis cannot work with (missing folder, no usable sessions)."""
+
+
+@dataclass(frozen=True)
+class Design:
+    """The block structure of a session: trials are numbered 1 … n_blocks × trials_per_block."""
+
+    n_blocks: int = schema.DEFAULT_BLOCKS
+    trials_per_block: int = schema.DEFAULT_TRIALS_PER_BLOCK
+
+    @property
+    def n_trials(self) -> int:
+        return self.n_blocks * self.trials_per_block
+
+    def __str__(self) -> str:
+        return f"{self.n_blocks} blocks × {self.trials_per_block} trials"
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A session the analysis did not use as-is; ``kind`` is bad, partial, excluded or warning."""
+
+    participant: str
+    kind: str
+    message: str
+    path: str = ""
+
+    def __str__(self) -> str:
+        return f"{self.participant} [{self.kind}]: {self.message}"
+
+
+@dataclass
+class SessionInfo:
+    participant: str
+    path: Path
+    n_trials: int
+    design: Design
+    finished: bool
+    partial: bool
+    seed: object = None
+    software_version: str | None = None
+    zoo_sha256: str | None = None
+    config: dict = field(default_factory=dict)
+
+
+@dataclass
+class Dataset:
+    """All usable trials, column-wise: ``ds["rating_speed"]`` is one value per trial row.
+
+    Every ``trials.csv`` column is present (ints as int arrays, θ/ratings/times/distances as float
+    arrays with NaN for empty cells, the rest as str arrays), plus ``rating_mean`` (mean of the
+    three aspect ratings) and ``pidx`` (row → index into ``participants``). Rows are sorted by
+    participant, then trial."""
+
+    columns: dict[str, np.ndarray]
+    sessions: list[SessionInfo]
+    design: Design
+
+    @property
+    def participants(self) -> tuple[str, ...]:
+        return tuple(s.participant for s in self.sessions)
+
+    @property
+    def partial(self) -> frozenset[str]:
+        return frozenset(s.participant for s in self.sessions if s.partial)
+
+    @property
+    def partial_mask(self) -> np.ndarray:
+        """One bool per participant: True for partial sessions."""
+        return np.array([s.partial for s in self.sessions], dtype=bool)
+
+    def __len__(self) -> int:
+        return len(self.columns["trial"])
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def matrix(self, column: str) -> np.ndarray:
+        """(participants × trials) float array of ``column``, NaN where a trial is missing."""
+        out = np.full((len(self.sessions), self.design.n_trials), np.nan)
+        out[self.columns["pidx"], self.columns["trial"] - 1] = self.columns[column]
+        return out
+
+    def without(self, participants) -> Dataset:
+        """A copy with these participants' sessions and trials removed."""
+        drop = set(participants)
+        keep = [i for i, s in enumerate(self.sessions) if s.participant not in drop]
+        remap = np.full(len(self.sessions), -1)
+        remap[keep] = np.arange(len(keep))
+        rows = np.isin(self.columns["pidx"], keep)
+        columns = {k: v[rows] for k, v in self.columns.items()}
+        columns["pidx"] = remap[columns["pidx"]]
+        return Dataset(columns, [self.sessions[i] for i in keep], self.design)
+
+    def type_matrix(self) -> np.ndarray:
+        """(participants × trials) array of trial types, '' where a trial is missing."""
+        out = np.full((len(self.sessions), self.design.n_trials), "", dtype=object)
+        out[self.columns["pidx"], self.columns["trial"] - 1] = self.columns["trial_type"]
+        return out
+
+
+def _parse_int(text: str) -> int:
+    value = float(text)
+    if not math.isfinite(value) or not value.is_integer():
+        raise ValueError
+    return int(value)
+
+
+def _parse_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError
+    return value
+
+
+def _check_row(raw: dict[str, str], design: Design) -> tuple[dict, list[str]]:
+    """Parse one CSV row; return the typed row and a list of what is wrong with it."""
+    errors: list[str] = []
+    row: dict = {}
+    for name in schema.COLUMNS:
+        text = (raw.get(name) or "").strip()
+        if name in INT_COLUMNS:
+            try:
+                row[name] = _parse_int(text)
+            except ValueError:
+                errors.append(f"{name} {text!r} is not an integer")
+                row[name] = 0
+        elif name in FLOAT_COLUMNS:
+            if text == "":
+                row[name] = math.nan
+                continue
+            try:
+                row[name] = _parse_float(text)
+            except ValueError:
+                errors.append(f"{name} {text!r} is not a finite number")
+                row[name] = math.nan
+        else:
+            row[name] = text
+    if errors:
+        return row, errors
+
+    def need(ok: bool, message: str) -> None:
+        if not ok:
+            errors.append(message)
+
+    need(1 <= row["block"] <= design.n_blocks, f"block {row['block']} outside 1–{design.n_blocks}")
+    need(1 <= row["trial_in_block"] <= design.trials_per_block,
+         f"trial_in_block {row['trial_in_block']} outside 1–{design.trials_per_block}")
+    need(1 <= row["trial"] <= design.n_trials, f"trial {row['trial']} outside 1–{design.n_trials}")
+    expected = (row["block"] - 1) * design.trials_per_block + row["trial_in_block"]
+    need(row["trial"] == expected,
+         f"trial {row['trial']} does not match block {row['block']}, "
+         f"trial_in_block {row['trial_in_block']}")
+    need(row["trial_type"] in schema.TRIAL_TYPES, f"trial_type {row['trial_type']!r} unknown")
+    need(row["model"] != "", "model is empty")
+    if row["trial_type"] == "adaptive":
+        for col in schema.THETA_COLUMNS:
+            need(row[col] in schema.THETAS, f"{col} {row[col]} is not an integer in −2…2")
+    need(row["direction"] in schema.DIRECTIONS, f"direction {row['direction']!r} unknown")
+    need(row["colour"] in schema.COLOURS, f"colour {row['colour']!r} unknown")
+    for col in schema.RATING_COLUMNS:
+        need(schema.RATING_MIN <= row[col] <= schema.RATING_MAX if math.isfinite(row[col])
+             else False, f"{col} {row[col]} outside [−3, 3]")
+    need(schema.AV_MIN <= row["rating_av"] <= schema.AV_MAX,
+         f"rating_av {row['rating_av']} outside 1–5")
+    for col in ("rt_safety_s", "rt_av_s"):
+        need(math.isfinite(row[col]) and row[col] >= 0, f"{col} {row[col]} is not a time ≥ 0")
+    need(row["outcome"] in schema.OUTCOMES, f"outcome {row['outcome']!r} unknown")
+    need(row["steps"] >= 0, f"steps {row['steps']} < 0")
+    for col in ("started_at", "ended_at"):
+        try:
+            datetime.fromisoformat(row[col])
+        except ValueError:
+            errors.append(f"{col} {row[col]!r} is not an ISO-8601 time")
+    need(not (row["min_distance_px"] < 0), f"min_distance_px {row['min_distance_px']} < 0")
+    return row, errors
+
+
+def _first_int(config: dict, keys) -> int | None:
+    for key in keys:
+        value = config.get(key)
+        if isinstance(value, int) and not isinstance(value, bool) and value > 0:
+            return value
+    return None
+
+
+def design_from_config(config: dict) -> Design:
+    """The session's blocks × trials per block, from whichever names its config uses."""
+    blocks = _first_int(config, schema.BLOCK_KEYS)
+    per_block = _first_int(config, schema.TRIALS_PER_BLOCK_KEYS)
+    total = _first_int(config, schema.TOTAL_TRIALS_KEYS)
+    if blocks and not per_block and total and total % blocks == 0:
+        per_block = total // blocks
+    if per_block and not blocks and total and total % per_block == 0:
+        blocks = total // per_block
+    return Design(blocks or schema.DEFAULT_BLOCKS, per_block or schema.DEFAULT_TRIALS_PER_BLOCK)
+
+
+def _read_session(folder: Path) -> tuple[SessionInfo | None, list[dict], list[Problem]]:
+    """Validate one session folder; (info, rows, problems). info is None for a bad session."""
+    name = folder.name
+    problems: list[Problem] = []
+
+    def bad(message: str):
+        return None, [], [Problem(name, "bad", message, str(folder))]
+
+    meta_path = folder / "session.json"
+    if not meta_path.is_file():
+        return bad("session.json missing")
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return bad(f"session.json unreadable ({type(exc).__name__}: {exc})")
+    if not isinstance(meta, dict):
+        return bad("session.json is not a JSON object")
+    if meta.get("participant") not in (None, name):
+        return bad(f"session.json names participant {meta.get('participant')!r}, "
+                   f"folder is {name!r}")
+    config = meta.get("config") if isinstance(meta.get("config"), dict) else {}
+    design = design_from_config(config)
+
+    csv_path = folder / "trials.csv"
+    if not csv_path.is_file():
+        return bad("trials.csv missing")
+    try:
+        with csv_path.open(newline="", encoding="utf-8") as fh:
+            records = [r for r in csv.reader(fh, strict=True) if r]
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        return bad(f"trials.csv unreadable ({type(exc).__name__}: {exc})")
+    if not records:
+        return bad("trials.csv is empty (no header)")
+    header = [h.strip() for h in records[0]]
+    missing = [c for c in schema.COLUMNS if c not in header]
+    if missing:
+        return bad(f"trials.csv lacks columns: {', '.join(missing)}")
+    if len(set(header)) != len(header):
+        return bad("trials.csv repeats a column name")
+    extra = [h for h in header if h not in schema.COLUMNS]
+    if extra:
+        problems.append(Problem(name, "warning", f"extra columns ignored: {', '.join(extra)}",
+                                str(folder)))
+
+    rows, errors = [], []
+    for line_no, record in enumerate(records[1:], start=2):
+        if len(record) != len(header):
+            errors.append(f"line {line_no} has {len(record)} fields, header has {len(header)}")
+            continue
+        row, row_errors = _check_row(dict(zip(header, record, strict=True)), design)
+        errors.extend(f"line {line_no}: {e}" for e in row_errors)
+        rows.append(row)
+    if errors:
+        extra = len(errors) - MAX_ERRORS_SHOWN
+        more = f" (+{extra} more)" if extra > 0 else ""
+        return bad("trials.csv " + "; ".join(errors[:MAX_ERRORS_SHOWN]) + more)
+    foreign = sorted({r["participant"] for r in rows} - {name})
+    if foreign:
+        return bad(f"trials.csv has rows for participant {', '.join(map(repr, foreign))}, "
+                   f"folder is {name!r}")
+    counts = Counter(r["trial"] for r in rows)
+    dupes = sorted(t for t, c in counts.items() if c > 1)
+    if dupes:
+        return bad(f"duplicate trial numbers: {', '.join(map(str, dupes))}")
+    rows.sort(key=lambda r: r["trial"])
+    n = len(rows)
+    if [r["trial"] for r in rows] != list(range(1, n + 1)):
+        gaps = sorted(set(range(1, max(counts) + 1)) - set(counts))
+        return bad(f"trials missing in the middle: {', '.join(map(str, gaps))}")
+
+    finished = bool(meta.get("finished", False))
+    partial = n < design.n_trials
+    if partial and finished:
+        return bad(f"marked finished but has {n} of {design.n_trials} trials")
+    if partial:
+        problems.append(Problem(name, "partial", f"{n} of {design.n_trials} trials "
+                                f"(session not finished)", str(folder)))
+    elif not finished:
+        problems.append(Problem(name, "warning", "all trials present but session.json says "
+                                "finished: false; used as complete", str(folder)))
+    missing_traj = [r["trial"] for r in rows
+                    if not (folder / "trajectories" / f"trial_{r['trial']:02d}.json").is_file()]
+    if missing_traj:
+        shown = ", ".join(map(str, missing_traj[:8])) + (" …" if len(missing_traj) > 8 else "")
+        problems.append(Problem(name, "warning", f"trajectory files missing for "
+                                f"{len(missing_traj)} trial(s): {shown}", str(folder)))
+    info = SessionInfo(
+        participant=name, path=folder, n_trials=n, design=design, finished=finished,
+        partial=partial, seed=meta.get("seed"), software_version=meta.get("software_version"),
+        zoo_sha256=meta.get("zoo_sha256"), config=config,
+    )
+    return info, rows, problems
+
+
+def _session_folders(root: Path) -> tuple[list[Path], list[Problem]]:
+    if (root / "trials.csv").is_file() or (root / "session.json").is_file():
+        return [root], []  # a single session folder given directly
+    folders, problems = [], []
+    for child in sorted(root.iterdir()):
+        if not child.is_dir() or child.name.startswith((".", "_")):
+            continue
+        if (child / "trials.csv").exists() or (child / "session.json").exists():
+            folders.append(child)
+        else:
+            problems.append(Problem(child.name, "warning", "not a session folder (no "
+                                    "trials.csv, no session.json); ignored", str(child)))
+    return folders, problems
+
+
+def _empty_columns() -> dict[str, np.ndarray]:
+    cols = {}
+    for name in schema.COLUMNS:
+        if name in INT_COLUMNS:
+            cols[name] = np.zeros(0, dtype=int)
+        elif name in FLOAT_COLUMNS:
+            cols[name] = np.zeros(0, dtype=float)
+        else:
+            cols[name] = np.zeros(0, dtype=object)
+    return cols
+
+
+def load_sessions(sessions_dir) -> tuple[Dataset, list[Problem]]:
+    """Read and validate every session under ``sessions_dir`` (or that one session folder).
+
+    Returns the usable trials and the problems found, bad, partial, excluded and warnings, each
+    naming its session. Raises ``AnalysisError`` if ``sessions_dir`` is not a folder."""
+    root = Path(sessions_dir)
+    if not root.is_dir():
+        raise AnalysisError(f"sessions folder {str(root)!r} does not exist")
+    folders, problems = _session_folders(root)
+    read = []
+    for folder in folders:
+        info, rows, found = _read_session(folder)
+        problems.extend(found)
+        if info is not None:
+            read.append((info, rows))
+
+    designs = Counter(info.design for info, _ in read)
+    design = designs.most_common(1)[0][0] if designs else Design()
+    sessions, all_rows = [], []
+    for info, rows in read:
+        if info.design != design:
+            problems.append(Problem(info.participant, "excluded", f"design {info.design} "
+                                    f"differs from the majority's {design}", str(info.path)))
+            continue
+        sessions.append(info)
+        all_rows.append(rows)
+
+    columns = _empty_columns()
+    if sessions:
+        flat = [r for rows in all_rows for r in rows]
+        for name in schema.COLUMNS:
+            if name in INT_COLUMNS:
+                columns[name] = np.array([r[name] for r in flat], dtype=int)
+            elif name in FLOAT_COLUMNS:
+                columns[name] = np.array([r[name] for r in flat], dtype=float)
+            else:
+                columns[name] = np.array([r[name] for r in flat], dtype=object)
+        columns["pidx"] = np.repeat(np.arange(len(sessions)), [len(rows) for rows in all_rows])
+    else:
+        columns["pidx"] = np.zeros(0, dtype=int)
+    columns["rating_mean"] = (
+        np.mean([columns[c] for c in schema.RATING_COLUMNS], axis=0)
+        if len(columns["trial"]) else np.zeros(0)
+    )
+    order = {"bad": 0, "excluded": 1, "partial": 2, "warning": 3}
+    problems.sort(key=lambda p: (order.get(p.kind, 9), p.participant))
+    return Dataset(columns, sessions, design), problems

@@ -1,0 +1,139 @@
+"""The zoo run's typed configuration and its command line (no JAX imported here, so
+``train.py`` can set XLA flags before JAX starts)."""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a zoo run depends on. Defaults train the full, good zoo on a 2-core CPU."""
+
+    preset: str = "paper"
+    """Environment preset: "paper" (default) or "reference" (the original simulator)."""
+    seed: int = 0
+    """Master seed: every key of the run derives from it."""
+    seeds_per_variant: int = 1
+    """Independent fine-tuning seeds per variant in phase 2 (names get a "#sK" suffix, K ≥ 1)."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of the Q-network MLP (the original: 64, 64)."""
+    base_iterations: int = 60_000
+    """Phase 1 iterations (each: every env steps once, then the gradient updates)."""
+    base_envs: int = 32
+    """Parallel envs per model in phase 1."""
+    base_batch: int = 256
+    """Minibatch size in phase 1."""
+    base_updates: int = 2
+    """Gradient updates per iteration in phase 1 (replay ratio = updates / envs)."""
+    finetune_iterations: int = 12_000
+    """Phase 2 iterations."""
+    finetune_envs: int = 16
+    """Parallel envs per model in phase 2."""
+    finetune_batch: int = 128
+    """Minibatch size in phase 2."""
+    finetune_updates: int = 1
+    """Gradient updates per iteration in phase 2."""
+    buffer_size: int = 65_536
+    """Replay capacity per model in phase 1 (phase 2 uses a quarter: fresh, smaller buffers)."""
+    gamma: float = 0.99
+    """Discount factor."""
+    lr: float = 5e-4
+    """Adam learning rate at the start of each phase (decays linearly to lr_end)."""
+    lr_end: float = 5e-5
+    """Learning rate at the end of each phase."""
+    finetune_lr: float = 2e-4
+    """Starting learning rate of phase 2."""
+    max_grad_norm: float = 10.0
+    """Global gradient-norm clip."""
+    double_dqn: bool = True
+    """Double DQN: the online network picks the next action, the target network values it."""
+    tau: float = 0.01
+    """Polyak rate of the target network (1.0 = hard copy)."""
+    target_update_period: int = 1
+    """Gradient updates between target-network updates."""
+    softmax_exploration: bool = False
+    """The original's exploration: ε-uniform, else sample softmax(Q) over valid actions."""
+    epsilon_end: float = 0.02
+    """Final ε of phase 1 (ε decays from 1.0 over the first 20% of it)."""
+    finetune_epsilon: float = 0.05
+    """ε of phase 2, decaying to epsilon_end over its first 20% (the original kept 0.05)."""
+    reward_scale: float = 0.01
+    """Rewards are multiplied by this for learning (the optimal policy is unchanged)."""
+    eval_episodes: int = 1000
+    """Greedy evaluation episodes per direction per model."""
+    chunk_iterations: int = 500
+    """Iterations per jitted call; progress, metrics and checkpoints happen between calls."""
+    checkpoint_every_s: float = 60.0
+    """Seconds between checkpoints (always one at the end of a phase)."""
+
+    def __post_init__(self):
+        if self.preset not in ("paper", "reference"):
+            raise ValueError(f"unknown preset {self.preset!r}; choose 'paper' or 'reference'")
+        for name in ("base_iterations", "finetune_iterations", "chunk_iterations", "base_envs",
+                     "finetune_envs", "base_batch", "finetune_batch", "eval_episodes",
+                     "seeds_per_variant", "buffer_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+
+    @classmethod
+    def quick(cls, **overrides) -> TrainConfig:
+        """A smoke-test budget: the whole pipeline in about a minute."""
+        small = dict(base_iterations=3_000, finetune_iterations=500, finetune_envs=8,
+                     buffer_size=8_192, eval_episodes=50, chunk_iterations=250)
+        return cls(**{**small, **overrides})
+
+
+def field_docs(cls) -> dict[str, str]:
+    """Attribute docstrings of a dataclass (the string literal after each field)."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body
+    docs = {}
+    for node, nxt in zip(body, body[1:], strict=False):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(
+            nxt.value, ast.Constant
+        ):
+            docs[node.target.id] = nxt.value.value
+    return docs
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python train.py", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, help="run folder (default: a new one under runs/)")
+    parser.add_argument("--quick", action="store_true", help="smoke-run budget (~1 minute)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from its checkpoints")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    docs = {k: v.replace("%", "%%") for k, v in field_docs(TrainConfig).items()}
+    for f in dataclasses.fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in ("bool", bool):
+            parser.add_argument(flag, type=_parse_bool, default=None, help=docs.get(f.name))
+        elif f.name == "hidden":
+            parser.add_argument(flag, type=int, nargs="+", default=None, help=docs.get(f.name))
+        else:
+            kind = {"int": int, "float": float, "str": str}[str(f.type)]
+            parser.add_argument(flag, type=kind, default=None, help=docs.get(f.name))
+    return parser
+
+
+def _parse_bool(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    overrides = {}
+    for f in dataclasses.fields(TrainConfig):
+        value = getattr(args, f.name)
+        if value is not None:
+            overrides[f.name] = tuple(value) if f.name == "hidden" else value
+    return TrainConfig.quick(**overrides) if args.quick else TrainConfig(**overrides)

@@ -1,0 +1,114 @@
+"""Action-masked DQN: the Q-network, masked acting and the masked TD target.
+
+The mask is used in three places: the greedy argmax, random exploration (uniform over valid
+actions) and the max of the TD target over the next state's valid actions (the original took
+that max over all 25). Time-out truncations bootstrap; terminations do not.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jaxcross.dynamics import action_mask
+from jaxcross.types import NUM_ACTIONS, OBS_SIZE
+
+# Input normalisation inside the network, so exported weights take the raw 14 numbers:
+# x' = (x - INPUT_SHIFT) * INPUT_SCALE. Constant slots (car size, the unused vehicle) map to 0;
+# the pedestrian's size maps to +1 while present and -1 once gone.
+INPUT_SHIFT = np.array([320, 240, 60, 30, 0, 0, 0, 0, 320, 240, 8, 12.5, 320, 240], np.float32)
+INPUT_SCALE = np.array(
+    [1 / 320, 1 / 240, 0, 0, 0, 0, 0, 0, 1 / 320, 1 / 240, 1 / 8, 1 / 12.5, 1 / 320, 1 / 240],
+    np.float32,
+)
+
+
+class QNetwork(nn.Module):
+    """MLP on the raw observation: scale → (Dense → ReLU)* → Dense(25)."""
+
+    hidden: Sequence[int] = (64, 64)
+
+    @nn.compact
+    def __call__(self, features: jax.Array) -> jax.Array:
+        x = (features - INPUT_SHIFT) * INPUT_SCALE
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width)(x))
+        return nn.Dense(NUM_ACTIONS)(x)
+
+
+def init_network(key: jax.Array, hidden: Sequence[int]):
+    return QNetwork(tuple(hidden)).init(key, jnp.zeros(OBS_SIZE, jnp.float32))
+
+
+def masked_argmax(q: jax.Array, mask: jax.Array) -> jax.Array:
+    """The action id with the highest Q among valid actions (over the last axis)."""
+    return jnp.argmax(jnp.where(mask, q, -jnp.inf), axis=-1)
+
+
+def masked_max(q: jax.Array, mask: jax.Array) -> jax.Array:
+    return jnp.max(jnp.where(mask, q, -jnp.inf), axis=-1)
+
+
+def random_valid_action(key: jax.Array, mask: jax.Array) -> jax.Array:
+    """Uniform over the valid actions: the argmax of masked uniform noise."""
+    noise = jax.random.uniform(key, mask.shape)
+    return jnp.argmax(jnp.where(mask, noise, -1.0), axis=-1)
+
+
+def explore(key: jax.Array, q: jax.Array, mask: jax.Array, epsilon, softmax: bool) -> jax.Array:
+    """ε-greedy over valid actions; with ``softmax`` the original's exploration: with
+    probability ε a uniform valid action, otherwise a sample from softmax(Q) over valid ones."""
+    k_coin, k_random, k_soft = jax.random.split(key, 3)
+    if softmax:
+        exploit = jax.random.categorical(k_soft, jnp.where(mask, q, -jnp.inf), axis=-1)
+    else:
+        exploit = masked_argmax(q, mask)
+    coin = jax.random.uniform(k_coin, exploit.shape) < epsilon
+    return jnp.where(coin, random_valid_action(k_random, mask), exploit)
+
+
+def next_action_mask(next_features: jax.Array) -> jax.Array:
+    """The mask of a stored next observation, recomputed from its car position (the mask is a
+    function of the car's top-left only), so the replay buffer need not store it."""
+    car = next_features[..., :2].astype(jnp.int32)
+    flat = car.reshape(-1, 2)
+    return jax.vmap(action_mask)(flat).reshape(*car.shape[:-1], NUM_ACTIONS)
+
+
+class Batch(NamedTuple):
+    """A batch of transitions (leading axis: batch)."""
+
+    obs: jax.Array  # float32[B, 14]
+    action: jax.Array  # int32[B]
+    reward: jax.Array  # float32[B] (already transformed for learning)
+    next_obs: jax.Array  # float32[B, 14] the final observation for finished episodes
+    terminated: jax.Array  # bool[B] True only for real terminations, not time-outs
+
+
+def td_target(
+    batch: Batch, q_next_target: jax.Array, q_next_online: jax.Array, gamma: float, double: bool
+) -> jax.Array:
+    """r + γ·(1 − terminated)·Q_target(s', a*), a* = masked argmax over the next state's valid
+    actions of the online (Double DQN) or the target network."""
+    mask = next_action_mask(batch.next_obs)
+    chooser = q_next_online if double else q_next_target
+    best = masked_argmax(chooser, mask)
+    value = jnp.take_along_axis(q_next_target, best[:, None], axis=-1)[:, 0]
+    return batch.reward + gamma * jnp.where(batch.terminated, 0.0, value)
+
+
+def dqn_loss(online, target_params, apply_fn, batch: Batch, gamma: float, double: bool):
+    """Mean Huber loss of Q(s, a) against the (stopped) masked TD target."""
+    q = apply_fn(online, batch.obs)
+    q_taken = jnp.take_along_axis(q, batch.action[:, None], axis=-1)[:, 0]
+    q_next_target = apply_fn(target_params, batch.next_obs)
+    q_next_online = apply_fn(online, batch.next_obs) if double else q_next_target
+    target = jax.lax.stop_gradient(td_target(batch, q_next_target, q_next_online, gamma, double))
+    loss = optax.huber_loss(q_taken, target, delta=1.0).mean()
+    return loss, jnp.mean(q_taken)

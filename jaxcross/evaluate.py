@@ -1,0 +1,188 @@
+"""Greedy evaluation of a whole zoo on the same episodes, vmapped.
+
+Every model meets the same pedestrians: episode e of direction d uses spawn draws and per-step
+draws from tables fixed by the seed, whatever the car does, so ours and the published zoo are
+compared episode for episode.
+
+    python -m jaxcross.evaluate ZOO --preset paper --episodes 1000 --json OUT.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcross import dqn
+from jaxcross.dynamics import random_ped_step, spawn_pedestrian
+from jaxcross.env import advance, initial_state, observe
+from jaxcross.presets import PRESETS, make_params, theta_to_exponent
+from jaxcross.types import ACTION_MOVES, EnvParams, stack_params
+
+METRICS = ("goal_rate", "collision_rate", "timeout_rate", "mean_return", "steps_to_goal",
+           "mean_speed", "mean_heading_change")
+
+
+def mlp_q(layers, shift, scale, features):
+    """Q-values of one model in zoo layout: layers [(W[out, in], b[out]), ...], ReLU between."""
+    x = (features - shift) * scale
+    for i, (w, b) in enumerate(layers):
+        x = x @ w.T + b
+        if i < len(layers) - 1:
+            x = jax.nn.relu(x)
+    return x
+
+
+def _episode_tables(key, episodes: int, horizon: int):
+    k_spawn, k_steps = jax.random.split(key)
+    spawn = jax.random.uniform(k_spawn, (2, episodes, 2))
+    steps = jax.random.uniform(k_steps, (2, episodes, horizon))
+    return spawn, steps
+
+
+def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int):
+    """One model, one direction, one episode: greedy play; returns per-episode outcomes."""
+
+    def run(direction, spawn_draws, step_draws):
+        state = initial_state(direction, spawn_pedestrian(spawn_draws), params)
+
+        def body(carry):
+            t, state, obs, done, acc = carry
+            draw = step_draws[t]
+            q = mlp_q(layers, shift, scale, obs.features)
+            action = dqn.masked_argmax(q, obs.action_mask)
+            ped, heading = random_ped_step(state.ped, state.ped_heading, draw, params)
+            obs2, state2, reward, term, trunc, info = advance(state, action, ped, heading, params)
+            live = ~done
+            move = jnp.asarray(ACTION_MOVES)[info["action"]]
+            turned = (1.0 - info["steering_term"]) * jnp.pi
+            both_moving = jnp.any(move != 0) & jnp.any(state.last_move != 0)
+            acc = {
+                "return": acc["return"] + jnp.where(live, reward, 0.0),
+                "steps": acc["steps"] + live,
+                "goal": acc["goal"] | (live & info["goal"]),
+                "collision": acc["collision"] | (live & info["collision"]),
+                "timeout": acc["timeout"] | (live & trunc) | (live & term & info["timeout"]
+                                                            & ~info["goal"] & ~info["collision"]),
+                "speed": acc["speed"] + jnp.where(live, jnp.max(jnp.abs(move)), 0),
+                "turn": acc["turn"] + jnp.where(live & both_moving, turned, 0.0),
+                "turns": acc["turns"] + (live & both_moving),
+            }
+            keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(live, a, b), new, old)  # noqa: E731
+            return t + 1, keep(state2, state), keep(obs2, obs), done | term | trunc, acc
+
+        zero = jnp.zeros((), jnp.float32)
+        acc = {"return": zero, "steps": jnp.zeros((), jnp.int32), "goal": False,
+               "collision": False, "timeout": False, "speed": jnp.zeros((), jnp.int32),
+               "turn": zero, "turns": jnp.zeros((), jnp.int32)}
+        acc = jax.tree.map(jnp.asarray, acc)
+        carry = (jnp.zeros((), jnp.int32), state, observe(state), jnp.array(False), acc)
+        running = lambda c: (c[0] < horizon) & ~c[3]  # noqa: E731
+        return jax.lax.while_loop(running, body, carry)[4]
+
+    per_episode = jax.vmap(run, in_axes=(None, 0, 0))
+    return jax.vmap(per_episode, in_axes=(0, 0, 0))(jnp.arange(2), spawn, steps)
+
+
+def _summarise(acc) -> dict[str, float]:
+    a = jax.tree.map(np.asarray, acc)
+    goal = a["goal"]
+    steps = np.maximum(a["steps"], 1)
+    return {
+        "episodes": int(goal.size),
+        "goal_rate": float(goal.mean()),
+        "collision_rate": float(a["collision"].mean()),
+        "timeout_rate": float(a["timeout"].mean()),
+        "mean_return": float(np.mean(np.maximum(a["return"], -1e30))),
+        "steps_to_goal": float(a["steps"][goal].mean()) if goal.any() else float("nan"),
+        "mean_speed": float((a["speed"] / steps).mean()),
+        "mean_heading_change": float(a["turn"].sum() / max(1, a["turns"].sum())),
+        "goal_rate_by_direction": [float(x) for x in goal.mean(axis=1)],
+    }
+
+
+def evaluate_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1000,
+                    seed: int = 0, horizon: int = 641, models_per_batch: int = 16):
+    """Evaluate stacked models (every array with a leading model axis) greedily in stacked
+    ``params``; returns one metrics dict per model. Models go through in batches to bound
+    memory."""
+    spawn, steps = _episode_tables(jax.random.key(seed), episodes, horizon)
+    fn = jax.jit(jax.vmap(lambda l, p: _rollout(l, shift, scale, p, spawn, steps, horizon)))
+    n = layers[0][0].shape[0]
+    results = []
+    for start in range(0, n, models_per_batch):
+        sl = slice(start, min(n, start + models_per_batch))
+        pad = models_per_batch - (sl.stop - sl.start)
+        take = lambda x: jnp.concatenate([x[sl]] + [x[sl.stop - 1:sl.stop]] * pad)  # noqa: E731
+        chunk_layers = [(take(w), take(b)) for w, b in layers]
+        chunk_params = jax.tree.map(take, params)
+        acc = fn(chunk_layers, chunk_params)
+        for i in range(sl.stop - sl.start):
+            results.append(_summarise(jax.tree.map(lambda x, i=i: x[i], acc)))
+    return results
+
+
+def params_for_models(models: Sequence, preset: str) -> EnvParams:
+    """Stacked env params for zoo models (``jaxcross.zoo.ModelInfo``), by reward kind and θ."""
+    rows = []
+    for m in models:
+        if m.reward == "fixed":
+            rows.append(make_params(preset, (0, 0, 0), reward="fixed"))
+        else:
+            theta = m.theta if m.theta is not None else (0, 0, 0)
+            theta_to_exponent(np.asarray(theta))  # validates
+            rows.append(make_params(preset, theta, reward="shaped"))
+    return stack_params(rows)
+
+
+def evaluate_zoo(zoo, preset: str, *, episodes: int = 1000, seed: int = 0) -> dict[str, dict]:
+    """Metrics per model name for a loaded ``jaxcross.zoo.Zoo``."""
+    names = [k for k in zoo.weights if k.endswith(".weight")]
+    count = len(names)
+    layers = [(jnp.asarray(zoo.weights[f"layer{i}.weight"]), jnp.asarray(zoo.weights[f"layer{i}.bias"]))
+              for i in range(count)]
+    shift = jnp.asarray(zoo.network.get("input_shift", np.zeros(14)), jnp.float32)
+    scale = jnp.asarray(zoo.network.get("input_scale", np.ones(14)), jnp.float32)
+    params = params_for_models(zoo.models, preset)
+    results = evaluate_layers(layers, shift, scale, params, episodes=episodes, seed=seed)
+    return {m.name: r for m, r in zip(zoo.models, results, strict=True)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m jaxcross.evaluate", description=__doc__)
+    parser.add_argument("zoo", help="a run folder, or a .safetensors file with its JSON beside it")
+    parser.add_argument("--preset", default="paper", choices=PRESETS)
+    parser.add_argument("--episodes", type=int, default=1000, help="episodes per direction")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the episode tables")
+    parser.add_argument("--json", type=Path, help="write the metrics here")
+    args = parser.parse_args(argv)
+    from jaxcross.zoo import ZooError, load
+
+    if args.episodes < 1:
+        parser.error("--episodes must be at least 1")
+    try:
+        zoo = load(args.zoo)
+    except ZooError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    results = evaluate_zoo(zoo, args.preset, episodes=args.episodes, seed=args.seed)
+    for name, r in results.items():
+        print(f"{name:>16}  goal {r['goal_rate']:6.1%}  collision {r['collision_rate']:6.1%}  "
+              f"timeout {r['timeout_rate']:6.1%}  return {r['mean_return']:10.2f}  "
+              f"speed {r['mean_speed']:.2f}")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        out = {"zoo": str(args.zoo), "preset": args.preset, "episodes_per_direction": args.episodes,
+               "seed": args.seed, "models": results}
+        args.json.write_text(json.dumps(out, indent=1, allow_nan=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

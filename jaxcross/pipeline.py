@@ -1,0 +1,197 @@
+"""The zoo pipeline: phase 1 (base + fixed), phase 2 (125 variants × seeds), evaluation, export.
+
+``train_zoo(cfg, run_dir)`` is what ``python train.py`` runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from jaxcross import dqn, runner, trainer, zoo
+from jaxcross.evaluate import evaluate_layers
+from jaxcross.presets import make_params, theta_to_exponent, variant_grid
+from jaxcross.types import stack_params
+
+TERMS = ("speed", "position", "steering")
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelSpec:
+    """One model of a phase: its name, reward kind, θ and seed."""
+
+    name: str
+    reward: str
+    theta: tuple[int, int, int]
+    seed: int = 0
+
+
+def phase_models(cfg) -> tuple[list[ModelSpec], list[ModelSpec]]:
+    base = [ModelSpec("1.0_1.0_1.0", "shaped", (0, 0, 0)), ModelSpec("fixed", "fixed", (0, 0, 0))]
+    variants = [
+        ModelSpec(v.name if s == 0 else f"{v.name}#s{s}", "shaped", v.theta, s)
+        for s in range(cfg.seeds_per_variant)
+        for v in variant_grid()
+    ]
+    return base, variants
+
+
+def learner_config(cfg, phase: str) -> trainer.LearnerConfig:
+    common = dict(hidden=tuple(cfg.hidden), gamma=cfg.gamma, lr_end=cfg.lr_end,
+                  max_grad_norm=cfg.max_grad_norm, double_dqn=cfg.double_dqn, tau=cfg.tau,
+                  target_update_period=cfg.target_update_period,
+                  softmax_exploration=cfg.softmax_exploration, reward_scale=cfg.reward_scale,
+                  chunk_iterations=min(cfg.chunk_iterations,
+                                       cfg.base_iterations if phase == "base"
+                                       else cfg.finetune_iterations))
+    if phase == "base":
+        return trainer.LearnerConfig(
+            **common, envs_per_model=cfg.base_envs, batch_size=cfg.base_batch,
+            updates_per_iteration=cfg.base_updates, buffer_size=cfg.buffer_size, lr=cfg.lr,
+            epsilon_start=1.0, epsilon_end=cfg.epsilon_end, iterations=cfg.base_iterations,
+            learning_starts=4 * cfg.base_batch)
+    return trainer.LearnerConfig(
+        **common, envs_per_model=cfg.finetune_envs, batch_size=cfg.finetune_batch,
+        updates_per_iteration=cfg.finetune_updates, buffer_size=max(1024, cfg.buffer_size // 4),
+        lr=cfg.finetune_lr, epsilon_start=cfg.finetune_epsilon, epsilon_end=cfg.epsilon_end,
+        iterations=cfg.finetune_iterations, learning_starts=4 * cfg.finetune_batch)
+
+
+def _padded(specs: list[ModelSpec]) -> list[ModelSpec]:
+    n = trainer.pad_to_devices(len(specs), len(jax.devices()))
+    return specs + [specs[-1]] * (n - len(specs))
+
+
+def _params(specs: list[ModelSpec], preset: str):
+    return stack_params([make_params(preset, s.theta, reward=s.reward) for s in specs])
+
+
+def _keys(seed: int, phase: int, specs: list[ModelSpec]) -> jax.Array:
+    """One key per model from (seed, phase, model's own seed, its θ/reward), so a model's
+    randomness does not depend on how many others train beside it or on padding."""
+    root = jax.random.fold_in(jax.random.key(seed), phase)
+
+    def one(s: ModelSpec):
+        k = jax.random.fold_in(root, s.seed)
+        k = jax.random.fold_in(k, int(s.reward == "fixed"))
+        return jax.random.fold_in(k, sum((t + 2) * 5**i for i, t in enumerate(s.theta)))
+
+    return jax.numpy.stack([one(s) for s in specs])
+
+
+def to_zoo_layers(online) -> dict[str, np.ndarray]:
+    """Stacked flax Dense params → zoo tensors in PyTorch layout (weight [M, out, in])."""
+    dense = online["params"]
+    out = {}
+    for i in range(len(dense)):
+        layer = dense[f"Dense_{i}"]
+        out[f"layer{i}.weight"] = np.asarray(layer["kernel"]).transpose(0, 2, 1).astype(np.float32)
+        out[f"layer{i}.bias"] = np.asarray(layer["bias"]).astype(np.float32)
+    return out
+
+
+def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True) -> list[str]:
+    """Run both phases, evaluate, export; returns summary lines."""
+    base_specs, variant_specs = phase_models(cfg)
+    common = dict(run_dir=run_dir, checkpoint_every_s=cfg.checkpoint_every_s, resume=resume,
+                  progress=progress)
+
+    # Phase 1: base shaped + fixed, from scratch.
+    base_cfg = learner_config(cfg, "base")
+    specs = _padded(base_specs)
+    params = _params(specs, cfg.preset)
+    models = trainer.init_models(_keys(cfg.seed, 1, specs), params, base_cfg)
+    models = runner.run_phase("base", models, params, base_cfg,
+                              model_names=[s.name for s in base_specs], **common)
+    base_online = jax.tree.map(lambda x: np.asarray(x[0]), models.online)
+    fixed_online = jax.tree.map(lambda x: np.asarray(x[1]), models.online)
+    del models
+
+    # Phase 2: every variant fine-tuned from the base weights with a fresh buffer.
+    ft_cfg = learner_config(cfg, "finetune")
+    specs = _padded(variant_specs)
+    params = _params(specs, cfg.preset)
+    start = jax.tree.map(lambda x: np.broadcast_to(x, (len(specs), *x.shape)), base_online)
+    models = trainer.init_models(_keys(cfg.seed, 2, specs), params, ft_cfg, start)
+    models = runner.run_phase("finetune", models, params, ft_cfg,
+                              model_names=[s.name for s in variant_specs], **common)
+    variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), models.online)
+    del models
+
+    # Export: fixed first, then the variants (the published zoo's order).
+    all_online = jax.tree.map(lambda f, v: np.concatenate([f[None], v]), fixed_online,
+                              variant_online)
+    weights = to_zoo_layers(all_online)
+    specs = [base_specs[1], *variant_specs]
+    layers = [(weights[f"layer{i}.weight"], weights[f"layer{i}.bias"])
+              for i in range(len(cfg.hidden) + 1)]
+    metrics = evaluate_layers(
+        [(jax.numpy.asarray(w), jax.numpy.asarray(b)) for w, b in layers],
+        jax.numpy.asarray(dqn.INPUT_SHIFT), jax.numpy.asarray(dqn.INPUT_SCALE),
+        _params(specs, cfg.preset), episodes=cfg.eval_episodes, seed=cfg.seed + 1,
+    )
+    steps = {"base": base_cfg.iterations * base_cfg.envs_per_model,
+             "finetune": ft_cfg.iterations * ft_cfg.envs_per_model}
+    models_meta = [_model_entry(s, m, steps) for s, m in zip(specs, metrics, strict=True)]
+    network = {"type": "mlp-relu", "activation": "relu",
+               "layers": [14, *cfg.hidden, 25],
+               "input_shift": dqn.INPUT_SHIFT.tolist(), "input_scale": dqn.INPUT_SCALE.tolist()}
+    env = {"preset": cfg.preset, "params": _env_summary(cfg.preset)}
+    zoo.save(run_dir, weights, models_meta, network=network, env=env,
+             extra={"config": dataclasses.asdict(cfg)})
+    _write_json(run_dir / "evaluation.json", {m["name"]: m["evaluation"] for m in models_meta})
+    _figures(run_dir, models_meta)
+    return _summary(models_meta)
+
+
+def _model_entry(spec: ModelSpec, metrics: dict, steps: dict) -> dict:
+    shaped = spec.reward == "shaped"
+    trained = steps["base"] + (steps["finetune"] if spec.name != "fixed" else 0)
+    return {
+        "name": spec.name,
+        "reward": spec.reward,
+        "theta": dict(zip(TERMS, spec.theta, strict=True)) if shaped else None,
+        "exponents": (dict(zip(TERMS, (float(theta_to_exponent(t)) for t in spec.theta),
+                               strict=True)) if shaped else None),
+        "training_steps": int(trained),
+        "seed": spec.seed,
+        "evaluation": metrics,
+    }
+
+
+def _env_summary(preset: str) -> dict:
+    p = make_params(preset)
+    return {k: np.asarray(v).tolist() for k, v in dataclasses.asdict(p).items()
+            if k != "exponents"}
+
+
+def _write_json(path: Path, data) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1, default=str))
+    os.replace(tmp, path)
+
+
+def _figures(run_dir: Path, models_meta: list[dict]) -> None:
+    from jaxcross import plots
+
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()
+            if line.strip()]
+    plots.plot_learning_curves(rows, run_dir / "learning_curves.png")
+    plots.plot_variant_heatmaps(models_meta, run_dir / "variant_heatmaps.png")
+
+
+def _summary(models_meta: list[dict]) -> list[str]:
+    fixed = models_meta[0]["evaluation"]
+    variants = [m["evaluation"] for m in models_meta[1:]]
+    base = next(m["evaluation"] for m in models_meta if m["name"] == "1.0_1.0_1.0")
+    good = sum(v["goal_rate"] >= 0.9 and v["collision_rate"] <= 0.02 for v in variants)
+    return [
+        f"fixed: goal {fixed['goal_rate']:.1%}, collisions {fixed['collision_rate']:.1%}",
+        f"1.0_1.0_1.0: goal {base['goal_rate']:.1%}, collisions {base['collision_rate']:.1%}",
+        f"variants with >= 90% goal and <= 2% collisions: {good} of {len(variants)}",
+    ]

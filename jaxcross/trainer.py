@@ -1,0 +1,271 @@
+"""The zoo trainer: many masked DQNs in one jitted, vmapped loop.
+
+The model axis (one model = one EnvParams × one seed) is a batch axis of every array — network
+weights, optimiser state, replay buffer, env states, RNG keys — and is sharded across
+``jax.devices()``. ``make_chunk`` returns a jitted function that advances every model by
+``chunk_iterations`` iterations of: act in ``envs_per_model`` envs → store → ``updates`` gradient
+steps; Python only loops over chunks (progress bar, metrics, checkpoints).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from jaxcross import dqn
+from jaxcross.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
+from jaxcross.types import OBS_SIZE, EnvParams, EnvState, Observation
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """The DQN hyper-parameters of one training phase (shared by all models in it)."""
+
+    hidden: tuple[int, ...] = (64, 64)
+    envs_per_model: int = 16
+    buffer_size: int = 32_768
+    batch_size: int = 128
+    updates_per_iteration: int = 1
+    gamma: float = 0.99
+    lr: float = 5e-4
+    lr_end: float = 5e-5
+    max_grad_norm: float = 10.0
+    double_dqn: bool = True
+    tau: float = 0.01
+    target_update_period: int = 1
+    learning_starts: int = 2_048
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.02
+    epsilon_fraction: float = 0.2
+    softmax_exploration: bool = False
+    reward_scale: float = 0.01
+    reward_floor: float = -4_000.0
+    iterations: int = 10_000
+    chunk_iterations: int = 500
+
+
+class Buffer(NamedTuple):
+    """A ring buffer of transitions for one model (leading axis: capacity)."""
+
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    next_obs: jax.Array
+    terminated: jax.Array
+
+
+@struct.dataclass
+class EpisodeStats:
+    """Running per-model statistics of finished training episodes since the last report."""
+
+    episodes: jax.Array
+    returns: jax.Array
+    goals: jax.Array
+    collisions: jax.Array
+    loss: jax.Array
+    q: jax.Array
+    updates: jax.Array
+
+
+@struct.dataclass
+class ModelState:
+    """Everything one model carries through training."""
+
+    online: dict
+    target: dict
+    opt_state: optax.OptState
+    buffer: Buffer
+    env_state: EnvState
+    obs: Observation
+    episode_return: jax.Array  # float[E] return so far of each env's current episode
+    key: jax.Array
+    iteration: jax.Array
+    stats: EpisodeStats
+
+
+def make_optimizer(cfg: LearnerConfig) -> optax.GradientTransformation:
+    total_updates = max(1, cfg.iterations * cfg.updates_per_iteration)
+    schedule = optax.linear_schedule(cfg.lr, cfg.lr_end, total_updates)
+    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(schedule))
+
+
+def _zero_stats() -> EpisodeStats:
+    return EpisodeStats(*(jnp.zeros((), jnp.float32) for _ in range(7)))
+
+
+def init_model(key: jax.Array, params: EnvParams, cfg: LearnerConfig, online=None) -> ModelState:
+    """A fresh model (or one starting from ``online`` weights) with an empty replay buffer."""
+    k_net, k_env, k_run = jax.random.split(key, 3)
+    if online is None:
+        online = dqn.init_network(k_net, cfg.hidden)
+    n = cfg.buffer_size
+    buffer = Buffer(
+        obs=jnp.zeros((n, OBS_SIZE), jnp.float32),
+        action=jnp.zeros(n, jnp.int32),
+        reward=jnp.zeros(n, jnp.float32),
+        next_obs=jnp.zeros((n, OBS_SIZE), jnp.float32),
+        terminated=jnp.zeros(n, bool),
+    )
+    obs, env_state = jax.vmap(reset, in_axes=(0, None))(
+        jax.random.split(k_env, cfg.envs_per_model), params
+    )
+    return ModelState(
+        online=online,
+        target=online,
+        opt_state=make_optimizer(cfg).init(online),
+        buffer=buffer,
+        env_state=env_state,
+        obs=obs,
+        episode_return=jnp.zeros(cfg.envs_per_model, jnp.float32),
+        key=k_run,
+        iteration=jnp.zeros((), jnp.int32),
+        stats=_zero_stats(),
+    )
+
+
+def epsilon_at(cfg: LearnerConfig, iteration) -> jax.Array:
+    frac = jnp.clip(iteration / max(1.0, cfg.epsilon_fraction * cfg.iterations), 0.0, 1.0)
+    return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
+
+
+def learning_reward(reward: jax.Array, cfg: LearnerConfig) -> jax.Array:
+    """The reward the learner sees: −∞ (the reference collision) replaced by a finite floor,
+    then scaled. Scaling by a positive constant leaves the optimal policy unchanged."""
+    return cfg.reward_scale * jnp.maximum(jnp.nan_to_num(reward, neginf=cfg.reward_floor),
+                                          cfg.reward_floor)
+
+
+def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> ModelState:
+    apply = dqn.QNetwork(tuple(cfg.hidden)).apply
+    e, n = cfg.envs_per_model, cfg.buffer_size
+    key, k_act, k_env, k_sample = jax.random.split(model.key, 4)
+
+    # Act in every env, step them, store the transitions.
+    q = apply(model.online, model.obs.features)
+    epsilon = epsilon_at(cfg, model.iteration)
+    action = dqn.explore(k_act, q, model.obs.action_mask, epsilon, cfg.softmax_exploration)
+    draws = jax.random.uniform(k_env, (e, AUTO_RESET_DRAWS))
+    obs, env_state, reward, terminated, truncated, info = jax.vmap(
+        step_auto_with_draws, in_axes=(0, 0, 0, None)
+    )(model.env_state, action, draws, params)
+    slot = (model.iteration * e) % n
+    write = lambda buf, x: jax.lax.dynamic_update_slice_in_dim(buf, x, slot, 0)  # noqa: E731
+    buffer = Buffer(
+        obs=write(model.buffer.obs, model.obs.features),
+        action=write(model.buffer.action, action.astype(jnp.int32)),
+        reward=write(model.buffer.reward, learning_reward(reward, cfg).astype(jnp.float32)),
+        next_obs=write(model.buffer.next_obs, info["final_obs"].features),
+        terminated=write(model.buffer.terminated, terminated),
+    )
+
+    done = terminated | truncated
+    ep_return = model.episode_return + jnp.nan_to_num(reward, neginf=cfg.reward_floor)
+    stats = model.stats.replace(
+        episodes=model.stats.episodes + done.sum(),
+        returns=model.stats.returns + jnp.where(done, ep_return, 0.0).sum(),
+        goals=model.stats.goals + (done & info["goal"]).sum(),
+        collisions=model.stats.collisions + (done & info["collision"]).sum(),
+    )
+
+    # Learn.
+    filled = jnp.minimum((model.iteration + 1) * e, n)
+    learning = (model.iteration + 1) * e >= cfg.learning_starts
+    tx = make_optimizer(cfg)
+
+    def update(carry, xs):
+        k, j = xs
+        online, target, opt_state, updates, loss_sum, q_sum = carry
+        idx = jax.random.randint(k, (cfg.batch_size,), 0, filled)
+        batch = dqn.Batch(buffer.obs[idx], buffer.action[idx], buffer.reward[idx],
+                          buffer.next_obs[idx], buffer.terminated[idx])
+        (loss, q_mean), grads = jax.value_and_grad(dqn.dqn_loss, has_aux=True)(
+            online, target, apply, batch, cfg.gamma, cfg.double_dqn
+        )
+        delta, new_opt = tx.update(grads, opt_state, online)
+        new_online = optax.apply_updates(online, delta)
+        count = model.iteration * cfg.updates_per_iteration + j + 1
+        refresh = count % cfg.target_update_period == 0
+        new_target = optax.incremental_update(new_online, target, jnp.where(refresh, cfg.tau, 0.0))
+        pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(learning, x, y), a, b)  # noqa: E731
+        return (pick(new_online, online), pick(new_target, target), pick(new_opt, opt_state),
+                updates + learning, loss_sum + loss * learning, q_sum + q_mean * learning), None
+
+    init = (model.online, model.target, model.opt_state, model.stats.updates,
+            model.stats.loss, model.stats.q)
+    (online, target, opt_state, updates, loss_sum, q_sum), _ = jax.lax.scan(
+        update, init,
+        (jax.random.split(k_sample, cfg.updates_per_iteration),
+         jnp.arange(cfg.updates_per_iteration)),
+    )
+    return ModelState(
+        online=online, target=target, opt_state=opt_state, buffer=buffer, env_state=env_state,
+        obs=obs, episode_return=jnp.where(done, 0.0, ep_return), key=key,
+        iteration=model.iteration + 1,
+        stats=stats.replace(loss=loss_sum, q=q_sum, updates=updates),
+    )
+
+
+def model_mesh() -> Mesh:
+    return Mesh(np.array(jax.devices()), ("model",))
+
+
+def shard_models(tree, mesh: Mesh):
+    """Place every leaf's leading (model) axis across the mesh's devices."""
+    sharding = NamedSharding(mesh, PartitionSpec("model"))
+    return jax.device_put(tree, sharding)
+
+
+def make_chunk(cfg: LearnerConfig, mesh: Mesh):
+    """A jitted function advancing all models (stacked on axis 0) by ``chunk_iterations``."""
+    sharding = NamedSharding(mesh, PartitionSpec("model"))
+
+    def one_model(model: ModelState, params: EnvParams) -> ModelState:
+        def body(m, _):
+            return _iteration(m, params, cfg), None
+
+        return jax.lax.scan(body, model, None, length=cfg.chunk_iterations)[0]
+
+    return jax.jit(jax.vmap(one_model), in_shardings=(sharding, sharding),
+                   out_shardings=sharding, donate_argnums=0)
+
+
+def init_models(keys: jax.Array, params: EnvParams, cfg: LearnerConfig, online=None):
+    """Stacked fresh models: one per key/params row (``online`` stacked the same way, or None)."""
+    if online is None:
+        models = jax.vmap(lambda k, p: init_model(k, p, cfg))(keys, params)
+    else:
+        models = jax.vmap(lambda k, p, w: init_model(k, p, cfg, w))(keys, params, online)
+    # Distinct buffers for every leaf (the target starts as the online weights), so the chunk
+    # function may donate its input.
+    return jax.tree.map(lambda x: jnp.array(x, copy=True), models)
+
+
+def take_stats(models: ModelState) -> tuple[ModelState, dict[str, np.ndarray]]:
+    """Per-model statistics since the last call, and the models with the counters reset."""
+    s = jax.device_get(models.stats)
+    episodes = np.asarray(s.episodes)
+    updates = np.maximum(np.asarray(s.updates), 1)
+    safe = np.maximum(episodes, 1)
+    report = {
+        "episodes": episodes.astype(int),
+        "mean_return": np.where(episodes > 0, np.asarray(s.returns) / safe, np.nan),
+        "goal_rate": np.where(episodes > 0, np.asarray(s.goals) / safe, np.nan),
+        "collision_rate": np.where(episodes > 0, np.asarray(s.collisions) / safe, np.nan),
+        "loss": np.asarray(s.loss) / updates,
+        "mean_q": np.asarray(s.q) / updates,
+    }
+    zero = jax.tree.map(jnp.zeros_like, models.stats)
+    return models.replace(stats=zero), report
+
+
+def pad_to_devices(n: int, devices: int) -> int:
+    """The model count rounded up to a multiple of the device count (padding rows repeat
+    the last model and are dropped at export)."""
+    return -(-n // devices) * devices
