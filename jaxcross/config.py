@@ -57,9 +57,14 @@ class TrainConfig:
     """Polyak rate of the target network (1.0 = hard copy)."""
     target_update_period: int = 1
     """Gradient updates between target-network updates."""
+    n_step: int = 3
+    """n-step returns for the TD target (1 = plain one-step DQN)."""
+    base_max_hold: int = 100
+    """Phase 1 exploration repeats each random action for a log-uniform 1..N steps (ε-z-greedy);
+    1 = plain ε-greedy. Long straight drives find the fixed reward's sparse goal."""
     softmax_exploration: bool = False
     """The original's exploration: ε-uniform, else sample softmax(Q) over valid actions."""
-    epsilon_end: float = 0.02
+    epsilon_end: float = 0.01
     """Final ε of phase 1 (ε decays from 1.0 over the first 20% of it)."""
     finetune_epsilon: float = 0.05
     """ε of phase 2, decaying to epsilon_end over its first 20% (the original kept 0.05)."""

@@ -63,14 +63,30 @@ def random_valid_action(key: jax.Array, mask: jax.Array) -> jax.Array:
 
 def explore(key: jax.Array, q: jax.Array, mask: jax.Array, epsilon, softmax: bool) -> jax.Array:
     """ε-greedy over valid actions; with ``softmax`` the original's exploration: with
-    probability ε a uniform valid action, otherwise a sample from softmax(Q) over valid ones."""
-    k_coin, k_random, k_soft = jax.random.split(key, 3)
+    probability ε a uniform valid action, otherwise a sample from softmax(Q) over valid ones.
+    Batched over the leading axis of ``q`` and ``mask``."""
+    none = jnp.zeros(q.shape[:-1], jnp.int32)
+    return explore_with_holds(key, q, mask, none, none, epsilon, softmax=softmax, max_hold=1)[0]
+
+
+def explore_with_holds(key, q, mask, hold_action, hold_left, epsilon, *, softmax: bool,
+                       max_hold: int):
+    """``explore``, temporally extended (ε-z-greedy, Dabney et al. 2021): an exploratory action
+    is repeated for a log-uniform number of steps in [1, ``max_hold``] while it stays valid.
+    Long straight drives find a sparse goal (the fixed reward) that single random steps never
+    reach. Returns (action, hold_action, hold_left); ``max_hold = 1`` is plain ε-greedy."""
+    k_coin, k_random, k_soft, k_len = jax.random.split(key, 4)
     if softmax:
         exploit = jax.random.categorical(k_soft, jnp.where(mask, q, -jnp.inf), axis=-1)
     else:
         exploit = masked_argmax(q, mask)
-    coin = jax.random.uniform(k_coin, exploit.shape) < epsilon
-    return jnp.where(coin, random_valid_action(k_random, mask), exploit)
+    holding = (hold_left > 0) & jnp.take_along_axis(mask, hold_action[..., None], axis=-1)[..., 0]
+    start = ~holding & (jax.random.uniform(k_coin, exploit.shape) < epsilon)
+    random_action = random_valid_action(k_random, mask)
+    length = jnp.floor(jnp.exp(jax.random.uniform(k_len, exploit.shape) * jnp.log(max_hold)))
+    action = jnp.where(holding, hold_action, jnp.where(start, random_action, exploit))
+    hold_left = jnp.where(holding, hold_left - 1, jnp.where(start, length.astype(jnp.int32) - 1, 0))
+    return action, jnp.where(start, random_action, hold_action), hold_left
 
 
 def next_action_mask(next_features: jax.Array) -> jax.Array:
@@ -89,18 +105,21 @@ class Batch(NamedTuple):
     reward: jax.Array  # float32[B] (already transformed for learning)
     next_obs: jax.Array  # float32[B, 14] the final observation for finished episodes
     terminated: jax.Array  # bool[B] True only for real terminations, not time-outs
+    discount: jax.Array | None = None  # float32[B] γ^k for an n-step return; None = γ
 
 
 def td_target(
     batch: Batch, q_next_target: jax.Array, q_next_online: jax.Array, gamma: float, double: bool
 ) -> jax.Array:
     """r + γ·(1 − terminated)·Q_target(s', a*), a* = masked argmax over the next state's valid
-    actions of the online (Double DQN) or the target network."""
+    actions of the online (Double DQN) or the target network. For n-step batches r is the
+    discounted n-step return and ``batch.discount`` replaces γ."""
     mask = next_action_mask(batch.next_obs)
     chooser = q_next_online if double else q_next_target
     best = masked_argmax(chooser, mask)
     value = jnp.take_along_axis(q_next_target, best[:, None], axis=-1)[:, 0]
-    return batch.reward + gamma * jnp.where(batch.terminated, 0.0, value)
+    discount = gamma if batch.discount is None else batch.discount
+    return batch.reward + discount * jnp.where(batch.terminated, 0.0, value)
 
 
 def dqn_loss(online, target_params, apply_fn, batch: Batch, gamma: float, double: bool):

@@ -46,6 +46,7 @@ def learner_config(cfg, phase: str) -> trainer.LearnerConfig:
                   max_grad_norm=cfg.max_grad_norm, double_dqn=cfg.double_dqn, tau=cfg.tau,
                   target_update_period=cfg.target_update_period,
                   softmax_exploration=cfg.softmax_exploration, reward_scale=cfg.reward_scale,
+                  n_step=cfg.n_step,
                   chunk_iterations=min(cfg.chunk_iterations,
                                        cfg.base_iterations if phase == "base"
                                        else cfg.finetune_iterations))
@@ -54,6 +55,7 @@ def learner_config(cfg, phase: str) -> trainer.LearnerConfig:
             **common, envs_per_model=cfg.base_envs, batch_size=cfg.base_batch,
             updates_per_iteration=cfg.base_updates, buffer_size=cfg.buffer_size, lr=cfg.lr,
             epsilon_start=1.0, epsilon_end=cfg.epsilon_end, iterations=cfg.base_iterations,
+            max_hold=cfg.base_max_hold,
             learning_starts=4 * cfg.base_batch)
     return trainer.LearnerConfig(
         **common, envs_per_model=cfg.finetune_envs, batch_size=cfg.finetune_batch,

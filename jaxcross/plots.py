@@ -50,7 +50,7 @@ def new_figure(width: float, height: float, layout: str | None = "constrained") 
     return fig
 
 
-def save_figure(fig: Figure, path, dpi: int = 110) -> Path:
+def save_figure(fig: Figure, path, dpi: int = 100) -> Path:
     """Write ``fig`` as PNG to ``path`` (parent folders created) and return the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -166,13 +166,18 @@ def _metric_of(model: Mapping, metric: str) -> float:
 
 def variant_grid_values(models: Iterable[Mapping], metric: str) -> np.ndarray:
     """A 5×5×5 array [speed θ, position θ, steering θ] (index θ + 2) of ``metric``; NaN where no
-    model of that θ has it. Models without a θ (the fixed-reward model) are left out."""
-    grid = np.full((5, 5, 5), np.nan)
+    model of that θ has it. Several models with one θ (training seeds) are averaged. Models
+    without a θ (the fixed-reward model) are left out."""
+    sums = np.zeros((5, 5, 5))
+    counts = np.zeros((5, 5, 5))
     for model in models:
         t = _theta_of(model)
-        if t is not None:
-            grid[t[0] + 2, t[1] + 2, t[2] + 2] = _metric_of(model, metric)
-    return grid
+        value = _metric_of(model, metric)
+        if t is not None and model.get("reward") != "fixed" and math.isfinite(value):
+            sums[t[0] + 2, t[1] + 2, t[2] + 2] += value
+            counts[t[0] + 2, t[1] + 2, t[2] + 2] += 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
 
 
 def _fmt_cell(value: float) -> str:
@@ -192,7 +197,8 @@ def plot_variant_heatmaps(
 ) -> Path:
     """Heat maps over the 125-variant grid: one row per metric, one panel per speed θ (−2 … 2),
     each panel position θ (rows) × steering θ (columns), values printed in the cells, one colour
-    scale per metric. Missing variants are grey. Returns the PNG path."""
+    scale per metric (rates on a fixed 0–1 scale). Seeds of one variant are averaged; missing
+    variants are grey. Returns the PNG path."""
     models = list(models)
     metrics = list(metrics)
     height = 2.75 * len(metrics) + (0.45 if title else 0.15)

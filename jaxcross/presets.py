@@ -194,12 +194,16 @@ def paper_exponent_params(exponents, reward: str = "shaped") -> EnvParams:
     )
 
 
-def paper_params(theta=(0, 0, 0), reward: str = "shaped") -> EnvParams:
-    """The paper preset for θ = (speed, position, steering) ∈ {−2..2}³."""
+def _theta_exponents(theta) -> np.ndarray:
     t = np.asarray(theta)
     if t.shape != (3,):
         raise ValueError(f"theta must be 3 integers (speed, position, steering), got {theta!r}")
-    return paper_exponent_params(theta_to_exponent(t), reward)
+    return theta_to_exponent(t)
+
+
+def paper_params(theta=(0, 0, 0), reward: str = "shaped") -> EnvParams:
+    """The paper preset for θ = (speed, position, steering) ∈ {−2..2}³."""
+    return paper_exponent_params(_theta_exponents(theta), reward)
 
 
 def make_params(preset: str = "paper", theta=(0, 0, 0), reward: str = "shaped") -> EnvParams:
@@ -207,5 +211,5 @@ def make_params(preset: str = "paper", theta=(0, 0, 0), reward: str = "shaped") 
     if preset == "paper":
         return paper_params(theta, reward)
     if preset == "reference":
-        return reference_params(theta_to_exponent(np.asarray(theta)), reward)
+        return reference_params(_theta_exponents(theta), reward)
     raise ValueError(f"unknown preset {preset!r}; choose one of {PRESETS}")

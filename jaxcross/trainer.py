@@ -45,10 +45,19 @@ class LearnerConfig:
     epsilon_end: float = 0.02
     epsilon_fraction: float = 0.2
     softmax_exploration: bool = False
+    max_hold: int = 1
     reward_scale: float = 0.01
     reward_floor: float = -4_000.0
+    n_step: int = 1
     iterations: int = 10_000
     chunk_iterations: int = 500
+
+    def __post_init__(self):
+        if self.buffer_size % self.envs_per_model:
+            raise ValueError(f"buffer_size ({self.buffer_size}) must be a multiple of "
+                             f"envs_per_model ({self.envs_per_model})")
+        if not 1 <= self.n_step <= self.buffer_size // self.envs_per_model:
+            raise ValueError(f"n_step must be between 1 and the buffer's rows, got {self.n_step}")
 
 
 class Buffer(NamedTuple):
@@ -59,6 +68,7 @@ class Buffer(NamedTuple):
     reward: jax.Array
     next_obs: jax.Array
     terminated: jax.Array
+    done: jax.Array  # terminated or truncated: an n-step return stops there
 
 
 @struct.dataclass
@@ -85,6 +95,8 @@ class ModelState:
     env_state: EnvState
     obs: Observation
     episode_return: jax.Array  # float[E] return so far of each env's current episode
+    hold_action: jax.Array  # int32[E] the exploratory action being repeated (ε-z-greedy)
+    hold_left: jax.Array  # int32[E] steps it is still repeated for
     key: jax.Array
     iteration: jax.Array
     stats: EpisodeStats
@@ -112,6 +124,7 @@ def init_model(key: jax.Array, params: EnvParams, cfg: LearnerConfig, online=Non
         reward=jnp.zeros(n, jnp.float32),
         next_obs=jnp.zeros((n, OBS_SIZE), jnp.float32),
         terminated=jnp.zeros(n, bool),
+        done=jnp.zeros(n, bool),
     )
     obs, env_state = jax.vmap(reset, in_axes=(0, None))(
         jax.random.split(k_env, cfg.envs_per_model), params
@@ -124,6 +137,8 @@ def init_model(key: jax.Array, params: EnvParams, cfg: LearnerConfig, online=Non
         env_state=env_state,
         obs=obs,
         episode_return=jnp.zeros(cfg.envs_per_model, jnp.float32),
+        hold_action=jnp.zeros(cfg.envs_per_model, jnp.int32),
+        hold_left=jnp.zeros(cfg.envs_per_model, jnp.int32),
         key=k_run,
         iteration=jnp.zeros((), jnp.int32),
         stats=_zero_stats(),
@@ -135,11 +150,22 @@ def epsilon_at(cfg: LearnerConfig, iteration) -> jax.Array:
     return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
 
 
-def learning_reward(reward: jax.Array, cfg: LearnerConfig) -> jax.Array:
+def reward_normaliser(params: EnvParams) -> jax.Array:
+    """A per-model positive scale for learning: the reference preset's swapped goal constant
+    makes the goal step worth 640^aₚ (2.6 × 10⁸ for aₚ = 3), far beyond what a Huber-loss
+    network can fit, so such rewards are divided by 640^aₚ / 640. Paper rewards: 1."""
+    swapped = params.shaped & ~jnp.isnan(params.goal_p_value)
+    goal = jnp.where(swapped, jnp.nan_to_num(params.goal_p_value) ** params.exponents[1], 0.0)
+    return jnp.maximum(1.0, goal / 640.0)
+
+
+def learning_reward(reward: jax.Array, params: EnvParams, cfg: LearnerConfig) -> jax.Array:
     """The reward the learner sees: −∞ (the reference collision) replaced by a finite floor,
-    then scaled. Scaling by a positive constant leaves the optimal policy unchanged."""
-    return cfg.reward_scale * jnp.maximum(jnp.nan_to_num(reward, neginf=cfg.reward_floor),
-                                          cfg.reward_floor)
+    then scaled. Dividing by a positive constant leaves the optimal policy unchanged; the floor
+    scales with it, so a collision stays worse than anything else."""
+    norm = reward_normaliser(params)
+    floor = cfg.reward_floor * norm
+    return cfg.reward_scale * jnp.maximum(jnp.nan_to_num(reward, neginf=floor), floor) / norm
 
 
 def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> ModelState:
@@ -150,7 +176,10 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     # Act in every env, step them, store the transitions.
     q = apply(model.online, model.obs.features)
     epsilon = epsilon_at(cfg, model.iteration)
-    action = dqn.explore(k_act, q, model.obs.action_mask, epsilon, cfg.softmax_exploration)
+    action, hold_action, hold_left = dqn.explore_with_holds(
+        k_act, q, model.obs.action_mask, model.hold_action, model.hold_left, epsilon,
+        softmax=cfg.softmax_exploration, max_hold=cfg.max_hold,
+    )
     draws = jax.random.uniform(k_env, (e, AUTO_RESET_DRAWS))
     obs, env_state, reward, terminated, truncated, info = jax.vmap(
         step_auto_with_draws, in_axes=(0, 0, 0, None)
@@ -160,9 +189,10 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     buffer = Buffer(
         obs=write(model.buffer.obs, model.obs.features),
         action=write(model.buffer.action, action.astype(jnp.int32)),
-        reward=write(model.buffer.reward, learning_reward(reward, cfg).astype(jnp.float32)),
+        reward=write(model.buffer.reward, learning_reward(reward, params, cfg).astype(jnp.float32)),
         next_obs=write(model.buffer.next_obs, info["final_obs"].features),
         terminated=write(model.buffer.terminated, terminated),
+        done=write(model.buffer.done, terminated | truncated),
     )
 
     done = terminated | truncated
@@ -175,16 +205,13 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     )
 
     # Learn.
-    filled = jnp.minimum((model.iteration + 1) * e, n)
     learning = (model.iteration + 1) * e >= cfg.learning_starts
     tx = make_optimizer(cfg)
 
     def update(carry, xs):
         k, j = xs
         online, target, opt_state, updates, loss_sum, q_sum = carry
-        idx = jax.random.randint(k, (cfg.batch_size,), 0, filled)
-        batch = dqn.Batch(buffer.obs[idx], buffer.action[idx], buffer.reward[idx],
-                          buffer.next_obs[idx], buffer.terminated[idx])
+        batch = sample_batch(k, buffer, model.iteration, cfg)
         (loss, q_mean), grads = jax.value_and_grad(dqn.dqn_loss, has_aux=True)(
             online, target, apply, batch, cfg.gamma, cfg.double_dqn
         )
@@ -206,10 +233,35 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     )
     return ModelState(
         online=online, target=target, opt_state=opt_state, buffer=buffer, env_state=env_state,
-        obs=obs, episode_return=jnp.where(done, 0.0, ep_return), key=key,
+        obs=obs, episode_return=jnp.where(done, 0.0, ep_return),
+        hold_action=hold_action, hold_left=jnp.where(done, 0, hold_left), key=key,
         iteration=model.iteration + 1,
         stats=stats.replace(loss=loss_sum, q=q_sum, updates=updates),
     )
+
+
+def sample_batch(key: jax.Array, buffer: Buffer, iteration, cfg: LearnerConfig) -> dqn.Batch:
+    """A uniform batch of n-step transitions. The ring holds rows of ``envs_per_model``
+    transitions, one row per iteration, so env j's consecutive steps are consecutive rows."""
+    e, rows = cfg.envs_per_model, cfg.buffer_size // cfg.envs_per_model
+    written = jnp.minimum(iteration + 1, rows)
+    oldest = jnp.where(iteration + 1 > rows, (iteration + 1) % rows, 0)
+    k_row, k_env = jax.random.split(key)
+    starts = jax.random.randint(k_row, (cfg.batch_size,), 0, jnp.maximum(written - cfg.n_step + 1, 1))
+    env = jax.random.randint(k_env, (cfg.batch_size,), 0, e)
+    first = ((oldest + starts) % rows) * e + env
+    reward = jnp.zeros(cfg.batch_size, jnp.float32)
+    alive = jnp.ones(cfg.batch_size, bool)
+    discount = jnp.ones(cfg.batch_size, jnp.float32)
+    last = first
+    for k in range(cfg.n_step):
+        idx = ((oldest + starts + k) % rows) * e + env
+        reward = reward + jnp.where(alive, discount * buffer.reward[idx], 0.0)
+        discount = jnp.where(alive, discount * cfg.gamma, discount)
+        last = jnp.where(alive, idx, last)
+        alive = alive & ~buffer.done[idx]
+    return dqn.Batch(buffer.obs[first], buffer.action[first], reward, buffer.next_obs[last],
+                     buffer.terminated[last], discount)
 
 
 def model_mesh() -> Mesh:

@@ -536,8 +536,12 @@ def test_cli_no_usable_sessions_is_a_one_line_error(tmp_path, capsys):
     rows = simulate_participant(np.random.default_rng(0), "X")
     write_session(tmp_path / "bad", "X", rows + rows[:1], trajectories=False)
     assert analysis_cli.main(_parse([str(tmp_path / "bad"), "--out", str(tmp_path / "o")])) == 2
+    write_session(tmp_path / "started", "Y", [], finished=False, trajectories=False)
+    assert analysis_cli.main(_parse([str(tmp_path / "started"), "--out",
+                                     str(tmp_path / "o")])) == 2
     err = capsys.readouterr().err.splitlines()
-    assert len(err) == 2 and "no usable sessions" in err[1] and "1 bad" in err[1]
+    assert len(err) == 3 and all("no usable sessions" in line for line in err)
+    assert "1 bad" in err[1] and "1 partial" in err[2]
 
 
 def test_cli_missing_run_folder_is_an_error(study, tmp_path, capsys):

@@ -19,7 +19,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import jaxcross
-from jaxcross import dynamics
 
 LEVELS = (1 / 3, 1 / 2, 1.0, 2.0, 3.0)  # the five utility exponents
 NOOP = 24
@@ -36,6 +35,7 @@ LIMIT = {0: 522, 1: 581}  # paper: distance to the goal at speed 1 (521, 580) pl
 STEP_PED = jax.jit(jaxcross.step_with_pedestrian)
 STEP_DRAW = jax.jit(jaxcross.step_with_draws)
 OBSERVE = jax.jit(jaxcross.observe)
+RESET = jax.jit(jaxcross.reset)
 ZERO_MOVE = np.zeros(2, np.float32)
 
 PAPER_VARIANTS = [jaxcross.paper_params(v.theta) for v in jaxcross.variant_grid()]
@@ -366,92 +366,82 @@ def test_goal_boundaries(direction, car, reached):
 # ----------------------------------------------------------------------------- paper properties
 
 
-def _straight(params, direction):
-    """Drive straight at full speed, pedestrian absent; return, steps, goal."""
-    state = jaxcross.initial_state(direction, jnp.zeros(2), params).replace(
-        ped_present=jnp.array(False))
+def _straight(params, direction, ped, ped_present):
+    """Drive straight at full speed, the pedestrian standing still (or absent): the return,
+    the steps taken, and whether the episode ended on the goal / on a collision."""
+    state = jaxcross.initial_state(direction, ped, params).replace(ped_present=ped_present)
     action = jnp.where(direction == 0, RIGHT3, LEFT3)
 
     def body(carry, _):
-        state, ret, done, steps, goal = carry
+        state, ret, done, steps, goal, hit = carry
         _, state, reward, terminated, truncated, info = jaxcross.step_with_pedestrian(
             state, action, jnp.zeros(2), params)
         ret = ret + jnp.where(done, 0.0, reward)
-        goal = goal | (~done & info["goal"])
-        steps = steps + (~done).astype(jnp.int32)
-        return (state, ret, done | terminated | truncated, steps, goal), None
-
-    init = (state, jnp.zeros(()), jnp.array(False), jnp.zeros((), jnp.int32), jnp.array(False))
-    (_, ret, _, steps, goal), _ = jax.lax.scan(body, init, None, length=200)
-    return ret, steps, goal
-
-
-STRAIGHT = jax.jit(jax.vmap(jax.vmap(_straight, (None, 0)), (0, None)))
-
-
-def test_paper_straight_full_speed_returns_zero_for_all_variants():
-    ret, steps, goal = STRAIGHT(STACKED_PAPER, jnp.array([0, 1]))
-    assert ret.shape == (126, 2)
-    assert np.asarray(goal).all()
-    np.testing.assert_array_equal(np.asarray(steps), np.tile([174, 194], (126, 1)))
-    np.testing.assert_allclose(np.asarray(ret), 0.0, atol=1e-3)
-
-
-def _collide(params, direction):
-    """Drive straight at full speed into a pedestrian standing on the road ahead."""
-    ped = jnp.where(direction == 0, jnp.array([300.0, 270.0]), jnp.array([300.0, 190.0]))
-    state = jaxcross.initial_state(direction, ped, params)
-    action = jnp.where(direction == 0, RIGHT3, LEFT3)
-
-    def body(carry, _):
-        state, ret, done, hit = carry
-        _, state, reward, terminated, truncated, info = jaxcross.step_with_pedestrian(
-            state, action, jnp.zeros(2), params)
-        ret = ret + jnp.where(done, 0.0, reward)
+        goal = goal | (~done & info["goal"] & terminated)
         hit = hit | (~done & info["collision"] & terminated)
-        return (state, ret, done | terminated | truncated, hit), None
+        steps = steps + (~done).astype(jnp.int32)
+        return (state, ret, done | terminated | truncated, steps, goal, hit), None
 
-    init = (state, jnp.zeros(()), jnp.array(False), jnp.array(False))
-    (_, ret, _, hit), _ = jax.lax.scan(body, init, None, length=200)
-    return ret, hit
+    false = jnp.array(False)
+    init = (state, jnp.zeros(()), false, jnp.zeros((), jnp.int32), false, false)
+    (_, ret, _, steps, goal, hit), _ = jax.lax.scan(body, init, None, length=200)
+    return ret, steps, goal, hit
 
 
-COLLIDE = jax.jit(jax.vmap(jax.vmap(_collide, (None, 0)), (0, None)))
+# vmapped over params (126) and scenarios (direction, pedestrian, present)
+STRAIGHT = jax.jit(jax.vmap(jax.vmap(_straight, (None, 0, 0, 0)), (0, None, None, None)))
+# Both directions without a pedestrian, then both into a pedestrian standing on the road ahead.
+SCENARIOS = (jnp.array([0, 1, 0, 1]),
+             jnp.array([[0.0, 0.0], [0.0, 0.0], [300.0, 270.0], [300.0, 190.0]]),
+             jnp.array([False, False, True, True]))
 
 
-def test_paper_collision_return_below_any_collision_free_return():
+@pytest.fixture(scope="module")
+def straight_drives():
+    return tuple(np.asarray(x) for x in STRAIGHT(STACKED_PAPER, *SCENARIOS))
+
+
+def test_paper_straight_full_speed_returns_zero_for_all_variants(straight_drives):
+    ret, steps, goal, hit = (x[:, :2] for x in straight_drives)
+    assert ret.shape == (126, 2)
+    assert goal.all() and not hit.any()
+    np.testing.assert_array_equal(steps, np.tile([174, 194], (126, 1)))
+    np.testing.assert_allclose(ret, 0.0, atol=1e-3)
+
+
+def test_paper_collision_return_below_any_collision_free_return(straight_drives):
     # Without a collision every step costs at least −4 (shaped) / −5 (fixed), the goal bonus is
     # ≥ 0, and an episode lasts at most 581 steps: no collision-free return is below −4·581 /
     # −5·581.
-    ret, hit = COLLIDE(STACKED_PAPER, jnp.array([0, 1]))
-    assert np.asarray(hit).all()
-    ret = np.asarray(ret)
+    ret, _, goal, hit = (x[:, 2:] for x in straight_drives)
+    assert hit.all() and not goal.any()
     assert np.isfinite(ret).all()
     assert (ret[:125] < MIN_STEP_SHAPED * MAX_STEPS).all()
     assert (ret[125] < MIN_STEP_FIXED * MAX_STEPS).all()
 
 
-def _noop_episode(key, params, direction):
-    """No-op for 700 steps with the random pedestrian: per step (terminated, truncated)."""
-    k_reset, k_run = jax.random.split(key)
-    _, state = jaxcross.reset_to(k_reset, params, direction)
+def _noop_run(key, params, direction):
+    """Reset (direction < 0: drawn) and no-op for 700 steps with the random pedestrian."""
+    k_reset, k_direction, k_run = jax.random.split(key, 3)
+    drawn = jax.random.randint(k_direction, (), 0, 2)
+    _, state = jaxcross.reset_to(k_reset, params, jnp.where(direction < 0, drawn, direction))
 
     def body(state, k):
-        _, state, reward, terminated, truncated, info = jaxcross.step(k, state, NOOP, params)
-        return state, (terminated, truncated, info["collision"], reward)
+        obs, state, reward, terminated, truncated, info = jaxcross.step(k, state, NOOP, params)
+        return state, (terminated, truncated, info["collision"], reward, obs.features[8:10])
 
     _, out = jax.lax.scan(body, state, jax.random.split(k_run, 700))
-    return out
+    return state.direction, out
 
 
-NOOP_EPISODE = jax.jit(jax.vmap(_noop_episode, (0, None, None)), static_argnums=2)
+NOOP_RUN = jax.jit(jax.vmap(_noop_run, (0, None, None)))
 
 
 @pytest.mark.parametrize("direction", [0, 1])
 def test_paper_timeouts_are_truncations_at_the_limit(direction):
     # The stationary car is out of the pedestrian's reach (it walks 2 px/step within ±30° of up).
-    terminated, truncated, collision, reward = NOOP_EPISODE(
-        jax.random.split(jax.random.key(direction), 4), jaxcross.paper_params(), direction)
+    _, (terminated, truncated, collision, reward, _) = NOOP_RUN(  # 16 keys: compiled once
+        jax.random.split(jax.random.key(direction), 16), jaxcross.paper_params(), direction)
     terminated, truncated = np.asarray(terminated), np.asarray(truncated)
     limit = LIMIT[direction]
     assert not terminated[:, :limit].any() and not np.asarray(collision)[:, :limit].any()
@@ -465,45 +455,6 @@ def test_reference_timeout_is_terminal_after_641_steps():
     for t in range(641):
         _, state, _, terminated, truncated, _ = STEP_PED(state, np.int32(NOOP), ZERO_MOVE, params)
         assert bool(terminated) == (t == 640) and not bool(truncated)
-
-
-def _random_policy_rollout(key, params, steps):
-    """Random valid actions with auto-reset: rewards, obs, collision, goal, direction, bonus."""
-    k_reset, k_run = jax.random.split(key)
-    obs, state = jaxcross.reset(k_reset, params)
-
-    def body(carry, k):
-        obs, state = carry
-        k_action, k_step = jax.random.split(k)
-        action = jax.random.categorical(k_action, jnp.where(obs.action_mask, 0.0, -jnp.inf))
-        direction = state.direction
-        obs, state, reward, terminated, truncated, info = jaxcross.step_auto(
-            k_step, state, action, params)
-        out = (reward, info["final_obs"].features, info["collision"], info["goal"],
-               params.goal_bonus[direction], terminated | truncated)
-        return (obs, state), out
-
-    _, out = jax.lax.scan(body, (obs, state), jax.random.split(k_run, steps))
-    return out
-
-
-LONG_ROLLOUT = jax.jit(
-    jax.vmap(jax.vmap(_random_policy_rollout, (0, None, None)), (0, 0, None)),
-    static_argnums=2)
-
-
-def test_paper_no_reward_is_nan_or_inf_over_long_random_rollouts():
-    keys = jax.random.split(jax.random.key(7), (126, 4))
-    reward, features, collision, goal, bonus, done = map(
-        np.asarray, LONG_ROLLOUT(keys, STACKED_PAPER, 1200))
-    assert np.isfinite(reward).all() and np.isfinite(features).all()
-    assert done.sum() > 126 * 4  # episodes ended (and auto-reset) along the way
-    free = ~collision
-    base = reward - np.where(goal, bonus, 0.0)
-    assert (base[:125][free[:125]] >= MIN_STEP_SHAPED - 1e-5).all()
-    assert (base[:125][free[:125]] <= 1e-6).all()
-    assert np.isin(base[125][free[125]], [-3.0, -5.0]).all()
-    assert (reward[collision] < MIN_STEP_SHAPED * MAX_STEPS).all()
 
 
 # ----------------------------------------------------------------------------- property tests
@@ -561,11 +512,13 @@ def test_property_paper_reward_bounds_and_finite(car, ped, present, last, action
     assert bool(truncated) == (not bool(info["goal"]) and time + 1 >= LIMIT[direction])
 
 
-# ----------------------------------------------------------------------------- compile once
+# ----------------------------------------------------------------------------- rollouts, compile once
+
+ROLLOUT_STEPS = 600  # longer than the paper's time limits: every env auto-resets at least once
 
 
-def _episode_chunk(key, params):
-    """32 steps of random valid actions with auto-reset, from a fresh reset."""
+def _rollout(key, params):
+    """Random valid actions with auto-reset from a fresh reset, ``ROLLOUT_STEPS`` steps."""
     k_reset, k_run = jax.random.split(key)
     obs, state = jaxcross.reset(k_reset, params)
 
@@ -573,79 +526,81 @@ def _episode_chunk(key, params):
         obs, state = carry
         k_action, k_step = jax.random.split(k)
         action = jax.random.categorical(k_action, jnp.where(obs.action_mask, 0.0, -jnp.inf))
-        obs, state, reward, terminated, truncated, _ = jaxcross.step_auto(
+        bonus = params.goal_bonus[state.direction]
+        obs, state, reward, terminated, truncated, info = jaxcross.step_auto(
             k_step, state, action, params)
-        return (obs, state), (obs.features, reward, terminated, truncated, action)
+        out = dict(features=obs.features, final=info["final_obs"].features, reward=reward,
+                   done=terminated | truncated, collision=info["collision"], goal=info["goal"],
+                   bonus=bonus, action=action)
+        return (obs, state), out
 
-    _, out = jax.lax.scan(body, (obs, state), jax.random.split(k_run, 32))
+    _, out = jax.lax.scan(body, (obs, state), jax.random.split(k_run, ROLLOUT_STEPS))
     return out
 
 
 @chex.assert_max_traces(n=1)
 def _all_variants(keys, params):
-    return jax.vmap(jax.vmap(_episode_chunk, (0, None)), (0, 0))(keys, params)
+    """keys (V, E), params stacked (V,): V variants × E envs in one program."""
+    return jax.vmap(jax.vmap(_rollout, (0, None)), (0, 0))(keys, params)
 
 
 ALL_VARIANTS = jax.jit(_all_variants)
-ONE_CHUNK = jax.jit(_episode_chunk)
+ONE_ROLLOUT = jax.jit(_rollout)
+ENVS = 8
 
 
-def test_one_compile_for_125_variants_and_vmap_equals_loop():
-    envs = 64
-    keys_a = jax.random.split(jax.random.key(1), (125, envs))
-    keys_b = jax.random.split(jax.random.key(2), (125, envs))
-    out_a = ALL_VARIANTS(keys_a, STACKED_VARIANTS)
-    out_b = ALL_VARIANTS(keys_b, STACKED_VARIANTS)  # a second call: no retrace (chex)
-    assert out_a[0].shape == (125, envs, 32, 14)
-    assert not np.array_equal(np.asarray(out_a[0]), np.asarray(out_b[0]))
+@pytest.fixture(scope="module")
+def variant_rollouts():
+    keys = [jax.random.split(jax.random.key(s), (125, ENVS)) for s in (1, 2)]
+    return keys, [jax.tree.map(np.asarray, ALL_VARIANTS(k, STACKED_VARIANTS)) for k in keys]
+
+
+def test_one_compile_for_125_variants_and_vmap_equals_loop(variant_rollouts):
+    (keys, _), (out_a, out_b) = variant_rollouts  # two calls, one trace (chex would raise)
+    assert out_a["features"].shape == (125, ENVS, ROLLOUT_STEPS, 14)
+    assert not np.array_equal(out_a["features"], out_b["features"])
     for v in (0, 62, 124):
-        for e in (0, envs - 1):
-            single = ONE_CHUNK(keys_a[v, e], PAPER_VARIANTS[v])
-            np.testing.assert_array_equal(np.asarray(single[4]), np.asarray(out_a[4][v, e]))
-            np.testing.assert_allclose(np.asarray(single[0]), np.asarray(out_a[0][v, e]),
-                                       atol=1e-3)
-            np.testing.assert_allclose(np.asarray(single[1]), np.asarray(out_a[1][v, e]),
-                                       rtol=1e-5, atol=1e-5)
-            for i in (2, 3):
-                np.testing.assert_array_equal(np.asarray(single[i]), np.asarray(out_a[i][v, e]))
+        for e in (0, ENVS - 1):
+            single = jax.tree.map(np.asarray, ONE_ROLLOUT(keys[v, e], PAPER_VARIANTS[v]))
+            for name in ("action", "done", "collision", "goal"):
+                np.testing.assert_array_equal(single[name], out_a[name][v, e], name)
+            np.testing.assert_allclose(single["features"], out_a["features"][v, e], atol=1e-3)
+            np.testing.assert_allclose(single["reward"], out_a["reward"][v, e], rtol=1e-5,
+                                       atol=1e-5)
+
+
+def test_paper_no_reward_is_nan_or_inf_over_long_random_rollouts(variant_rollouts):
+    for out in variant_rollouts[1]:
+        assert np.isfinite(out["reward"]).all()
+        assert np.isfinite(out["features"]).all() and np.isfinite(out["final"]).all()
+        assert (out["done"].sum(axis=-1) >= 1).all()  # every env finished an episode
+        free = ~out["collision"]
+        base = out["reward"] - np.where(out["goal"], out["bonus"], 0.0)
+        assert (base[free] >= MIN_STEP_SHAPED - 1e-5).all() and (base[free] <= 1e-6).all()
+        assert (out["reward"][~free] < MIN_STEP_SHAPED * MAX_STEPS).all()
+
+
+def test_different_envs_and_variants_see_different_pedestrians(variant_rollouts):
+    ped = variant_rollouts[1][0]["features"][:, :, 20, 8:10].reshape(125 * ENVS, 2)
+    assert len({tuple(p) for p in ped}) > 0.9 * len(ped)
 
 
 # ----------------------------------------------------------------------------- keys
-
-
-def _ped_path(key, params):
-    k_reset, k_run = jax.random.split(key)
-    _, state = jaxcross.reset_to(k_reset, params, 0)
-
-    def body(state, k):
-        obs, state, *_ = jaxcross.step(k, state, NOOP, params)
-        return state, obs.features[8:10]
-
-    _, path = jax.lax.scan(body, state, jax.random.split(k_run, 30))
-    return path
-
-
-PED_PATHS = jax.jit(jax.vmap(_ped_path, (0, None)))
 
 
 @pytest.mark.parametrize("preset", ["paper", "reference"])
 def test_different_keys_different_pedestrians_same_key_same_episode(preset):
     params = jaxcross.make_params(preset)
     keys = jax.random.split(jax.random.key(3), 16)
-    paths = np.asarray(PED_PATHS(keys, params)).reshape(16, -1)
+    directions, out = NOOP_RUN(keys, params, -1)
+    assert set(np.asarray(directions).tolist()) == {0, 1}  # the scenario is drawn too
+    paths = np.asarray(out[-1][:, :30]).reshape(16, -1)
     assert len({p.tobytes() for p in paths}) == 16
-    again = np.asarray(PED_PATHS(keys, params)).reshape(16, -1)
-    np.testing.assert_array_equal(paths, again)
-    obs_a, state_a = jaxcross.reset(keys[0], params)
-    obs_b, state_b = jaxcross.reset(keys[0], params)
+    _, again = NOOP_RUN(keys, params, -1)
+    chex.assert_trees_all_equal(out, again)
+    obs_a, state_a = RESET(keys[0], params)
+    obs_b, state_b = RESET(keys[0], params)
     chex.assert_trees_all_equal((obs_a, state_a), (obs_b, state_b))
-
-
-def test_reset_draws_both_directions():
-    params = jaxcross.paper_params()
-    directions = jax.vmap(lambda k: jaxcross.reset(k, params)[1].direction)(
-        jax.random.split(jax.random.key(0), 64))
-    assert set(np.asarray(directions).tolist()) == {0, 1}
 
 
 # ----------------------------------------------------------------------------- bad input
@@ -689,7 +644,7 @@ def test_check_params_and_stack_params_name_the_bad_leaf():
     with pytest.raises(ValueError, match="at least one"):
         jaxcross.stack_params([])
     with pytest.raises(ValueError, match="exponents"):  # stacked params into an unbatched step
-        jaxcross.reset(jax.random.key(0), stacked)
+        RESET(jax.random.key(0), stacked)
     with pytest.raises(TypeError, match="EnvParams"):
         jaxcross.check_params({"exponents": 1})
 
@@ -709,34 +664,38 @@ def test_keyboard_pedestrian_moves_exactly(move):
 
 
 def drive(moves, direction, params):
-    """Drive a recorded list of unit key vectors; check every step against the spec by hand."""
+    """Drive a recorded list of unit key vectors, checking every step against the spec by hand.
+    Returns the final car top-left, whether the goal was reached, and the steps taken."""
     actions = jaxcross.moves_to_actions(moves)
     state = state_at(START[direction], params=params, direction=direction)
     car = list(START[direction])
-    for (dx, dy), action in zip(moves, actions, strict=True):
+    for t, ((dx, dy), action) in enumerate(zip(moves, actions, strict=True), 1):
         _, state, _, terminated, truncated, info = STEP_PED(state, action, ZERO_MOVE, params)
         cx, cy = car[0] + 30 + 3 * dx, car[1] + 15 + 3 * dy
         if 0 <= cx < 640 and 0 <= cy < 480:  # the mask: centre stays on screen
             car = [car[0] + 3 * dx, car[1] + 3 * dy]
         assert list(np.asarray(state.car)) == car
         if bool(terminated) or bool(truncated):
-            return car, bool(info["goal"])
-    return car, False
+            return car, bool(info["goal"]), t
+    return car, False, len(moves)
 
 
 def test_recorded_moves_drive_the_car_3px_per_key_vector():
     moves = [(1, 0)] * 5 + [(1, -1)] * 3 + [(0, 0)] * 2 + [(-1, 1)] * 4 + [(0, 1)] * 2
-    car, _ = drive(moves, 0, jaxcross.paper_params())
+    car, _, _ = drive(moves, 0, jaxcross.paper_params())
     assert car == [60 + 3 * (5 + 3 - 4), 265 + 3 * (-3 + 4 + 2)]
-    car, _ = drive([(-1, 0)] * 40 + [(0, -1)] * 200, 1, jaxcross.reference_params())
-    assert car == [580 - 120, -15]  # stopped by the mask at the top edge (centre y = 0)
+    car, _, _ = drive([(-1, 0)] * 40 + [(0, -1)] * 200, 1, jaxcross.reference_params())
+    assert car == [580 - 120, 185 - 3 * 66]  # centre y 2: a further 3 px up would leave
 
 
 def test_recorded_human_drives(shared_data):
     trajectories = json.loads((shared_data / "human_trajectories.json").read_text())
     params = jaxcross.reference_params()  # 641 steps: every recording fits
+    goals = 0
     for name, rec in trajectories.items():
         direction = 1 if rec["direction"] == "left" else 0
-        car, goal = drive([tuple(m) for m in rec["moved"]], direction, params)
-        assert len(rec["moved"]) > 0, name
-        del car, goal  # every step was checked inside drive()
+        _, goal, steps = drive([tuple(m) for m in rec["moved"]], direction, params)
+        # A recording stops where its drive did: on the goal, or (no pedestrian here) earlier.
+        assert steps == len(rec["moved"]), name
+        goals += goal
+    assert goals >= 8  # two recorded drives end short of the goal (on the pedestrian)

@@ -93,6 +93,11 @@ def test_variant_grid_values_places_each_theta():
         [{"theta": {"speed": -2, "position": 1, "steering": 2}, "times_chosen": 7}],
         "times_chosen")
     assert top_level[0, 3, 4] == 7 and np.isnan(top_level).sum() == 124
+    seeds = [{"theta": {"speed": 0, "position": 0, "steering": 0}, "seed": k,
+              "evaluation": {"goal_rate": v}} for k, v in enumerate((0.2, 0.6))]
+    fixed = {"reward": "fixed", "theta": {"speed": 0, "position": 0, "steering": 0},
+             "evaluation": {"goal_rate": 0.0}}
+    assert plots.variant_grid_values([*seeds, fixed], "goal_rate")[2, 2, 2] == pytest.approx(0.4)
 
 
 def test_running_mean_and_cumulative_steps():

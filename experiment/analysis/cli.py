@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 
@@ -20,6 +21,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    # Our own process: draw headless (the figures never need a GUI backend, and matplotlib
+    # would otherwise probe for one the first time its settings are read).
+    os.environ.setdefault("MPLBACKEND", "Agg")
     from experiment.analysis.load import AnalysisError
     from experiment.analysis.report import analyse
 

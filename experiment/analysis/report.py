@@ -288,10 +288,10 @@ def analyse(sessions_dir, out_dir, run_dir=None, include_partial: bool = True) -
         ds = ds.without(dropped)
         problems = [replace(p, message=p.message + "; left out (include_partial=False)")
                     if p.kind == "partial" and p.participant in dropped else p for p in problems]
-    if not ds.sessions:
+    if not ds.sessions or len(ds) == 0:
         kinds = Counter(p.kind for p in problems if p.kind != "warning")
         detail = ", ".join(f"{n} {k}" for k, n in kinds.items())
-        raise AnalysisError(f"no usable sessions in {str(sessions_dir)!r}"
+        raise AnalysisError(f"no usable sessions with trials in {str(sessions_dir)!r}"
                             + (f" ({detail})" if detail else ""))
     timings["load_s"] = time.perf_counter() - t
 

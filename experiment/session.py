@@ -1,0 +1,328 @@
+"""Algorithm 1 as plain logic: which model drives each trial, given the ratings so far.
+
+No screens, files or clocks here. A :class:`Session` yields one :class:`TrialPlan` at a time and
+takes the three safety ratings after each trial:
+
+* every block starts on the linear model, θ = (0, 0, 0);
+* after an **adaptive** trial the ratings map through Eq. 4 (``jaxcross.presets.likert_to_theta``)
+  to the θ of the next trial's model, and that model really drives the next trial;
+* the control trial (``control_trial``, 1-based within each block; the 7th by default) is the
+  fixed-reward model or a human-driven recording; its ratings are recorded but do **not** choose
+  the next model — the trial after a control uses the θ chosen by the last adaptive trial;
+* directions are balanced within each block (exactly half each way for an even block, shuffled),
+  colours are drawn from the eight, the control kind and the recording are drawn per block.
+
+Everything random is drawn up front from one ``numpy.random.Generator`` seeded with
+``SessionConfig.seed``; the ratings only choose θ. So the whole plan is a deterministic function
+of (config, human drives, ratings so far), and :meth:`Session.replay` rebuilds the state after k
+completed trials from their stored rows (how a crashed session resumes).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from jaxcross.presets import PRESETS, likert_to_theta
+from jaxcross.zoo import FIXED_NAME, theta_name
+
+TRIAL_TYPES = ("adaptive", "fixed", "human")
+CONTROL_KINDS = ("fixed", "human")
+DIRECTIONS = ("left_to_right", "right_to_left")
+COLOURS = ("blue", "silver", "white", "red", "yellow", "green", "brown", "orange")
+SLIDER_MODES = ("continuous", "snapped")
+LINEAR = (0, 0, 0)
+HUMAN_PREFIX = "human:"
+RATING_DECIMALS = 2  # continuous slider ratings are stored (and mapped by Eq. 4) at this precision
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """The design of one session; stored in ``session.json`` and checked again on resume."""
+
+    blocks: int = 5
+    """Number of blocks; each starts on the linear model."""
+    trials_per_block: int = 10
+    """Trials per block."""
+    control_trial: int = 7
+    """1-based position of the control trial within each block (0: no control trials)."""
+    control_kinds: tuple[str, ...] = CONTROL_KINDS
+    """What a control trial may be: "fixed" (the fixed-reward model) and/or "human" (a recording);
+    one is drawn per block."""
+    sliders: str = "continuous"
+    """"continuous" (ratings kept to 2 decimals, as the study) or "snapped" (whole points −3…3)."""
+    seed: int = 0
+    """Seeds every random draw of the session (directions, colours, controls, recordings)."""
+    preset: str = "paper"
+    """Environment preset the trials run in ("paper" or "reference")."""
+    max_steps: int | None = None
+    """Cap on a trial's steps (None: the preset's own time limit)."""
+
+    def __post_init__(self):
+        object.__setattr__(self, "control_kinds", tuple(self.control_kinds))
+        for name in ("blocks", "trials_per_block"):
+            value = getattr(self, name)
+            if not _is_int(value) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, not {value!r}")
+        if not _is_int(self.control_trial) or not 0 <= self.control_trial <= self.trials_per_block:
+            raise ValueError(f"control_trial must be 0 (none) or 1…{self.trials_per_block}, "
+                             f"not {self.control_trial!r}")
+        bad = [k for k in self.control_kinds if k not in CONTROL_KINDS]
+        if bad or (self.control_trial and not self.control_kinds):
+            raise ValueError(f"control_kinds must be a non-empty subset of {CONTROL_KINDS}, "
+                             f"not {self.control_kinds!r}")
+        if self.sliders not in SLIDER_MODES:
+            raise ValueError(f"sliders must be one of {SLIDER_MODES}, not {self.sliders!r}")
+        if not _is_int(self.seed) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, not {self.seed!r}")
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset must be one of {PRESETS}, not {self.preset!r}")
+        if self.max_steps is not None and (not _is_int(self.max_steps) or self.max_steps < 1):
+            raise ValueError(f"max_steps must be a positive integer or None, not "
+                             f"{self.max_steps!r}")
+
+    @property
+    def n_trials(self) -> int:
+        return self.blocks * self.trials_per_block
+
+    @property
+    def uses_human_drives(self) -> bool:
+        return bool(self.control_trial) and "human" in self.control_kinds
+
+    def quantise(self, rating: float) -> float:
+        """A slider value as stored: whole points when snapped, else 2 decimals; in [−3, 3]."""
+        r = float(rating)
+        if not math.isfinite(r) or not -3.0 <= r <= 3.0:
+            raise ValueError(f"a rating must be a number in [-3, 3], not {rating!r}")
+        r = float(round(r)) if self.sliders == "snapped" else round(r, RATING_DECIMALS)
+        return r + 0.0  # no negative zero
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["control_kinds"] = list(self.control_kinds)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> SessionConfig:
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown session config keys: {', '.join(unknown)}")
+        return cls(**dict(d))
+
+
+@dataclass(frozen=True)
+class HumanDrive:
+    """A recorded human drive the session may replay: its name and which way it drives
+    (``experiment.drives.Drive`` objects are accepted wherever these are)."""
+
+    name: str
+    direction: str  # "left_to_right" | "right_to_left"
+
+
+@dataclass(frozen=True)
+class TrialPlan:
+    """Everything that decides one trial before it runs."""
+
+    block: int  # 1-based
+    trial: int  # 1-based over the session
+    trial_in_block: int  # 1-based
+    trial_type: str  # "adaptive" | "fixed" | "human"
+    model: str  # zoo model name ("1.0_1.0_1.0", "fixed") or "human:<drive name>"
+    theta: tuple[int, int, int] | None  # the adaptive model's θ; None for controls
+    direction: str  # "left_to_right" | "right_to_left"
+    colour: str
+    drive: str | None = None  # the human drive's name for a "human" trial
+    seed: int = 0  # seeds anything random inside the trial (e.g. a random pedestrian)
+
+    @property
+    def direction_index(self) -> int:
+        return DIRECTIONS.index(self.direction)
+
+    @property
+    def is_control(self) -> bool:
+        return self.trial_type != "adaptive"
+
+
+@dataclass(frozen=True)
+class _Draws:
+    """The rating-independent part of one trial, drawn up front."""
+
+    trial_type: str
+    direction: str
+    colour: str
+    drive: str | None
+    seed: int
+
+
+@dataclass
+class Session:
+    """Algorithm 1 for one participant. ``next_plan()`` → run the trial → ``record(ratings)``."""
+
+    config: SessionConfig
+    drives: tuple[HumanDrive, ...] = ()
+    _draws: list[_Draws] = field(init=False, repr=False)
+    _theta: tuple[int, int, int] = field(init=False, default=LINEAR)
+    _ratings: list[tuple[float, float, float]] = field(init=False, default_factory=list)
+
+    def __post_init__(self):
+        self.drives = tuple(HumanDrive(str(d.name), str(d.direction)) for d in self.drives)
+        bad = [d.name for d in self.drives if d.direction not in DIRECTIONS]
+        if bad:
+            raise ValueError(f"human drives with an unknown direction: {', '.join(bad)}")
+        if self.config.uses_human_drives:
+            have = {d.direction for d in self.drives}
+            if not have:
+                raise ValueError("human control trials need at least one human drive")
+        self._draws = _draw_schedule(self.config, self.drives)
+
+    # -- state -------------------------------------------------------------------------------
+
+    @property
+    def completed(self) -> int:
+        """Trials rated so far."""
+        return len(self._ratings)
+
+    @property
+    def finished(self) -> bool:
+        return self.completed >= self.config.n_trials
+
+    @property
+    def theta(self) -> tuple[int, int, int]:
+        """The θ the next adaptive trial will use."""
+        return self._theta
+
+    def next_plan(self) -> TrialPlan | None:
+        """The plan of the next trial (the same object-equal plan until it is recorded)."""
+        if self.finished:
+            return None
+        return self._plan(self.completed, self._theta)
+
+    def plans(self) -> Iterable[TrialPlan]:
+        """Iterate plans; the caller must ``record`` each before asking for the next."""
+        while (plan := self.next_plan()) is not None:
+            yield plan
+            if self.next_plan() == plan:
+                raise RuntimeError(f"trial {plan.trial} was not recorded before the next plan")
+
+    def record(self, ratings: Sequence[float], plan: TrialPlan | None = None
+               ) -> tuple[float, float, float]:
+        """Take the three safety ratings (speed, position, steering) of the current trial.
+
+        Returns them as stored (quantised); after an adaptive trial they choose, by Eq. 4, the θ
+        of the next trial (unless the next trial starts a new block, which resets to linear).
+        ``plan``, if given, must be the current plan (guards against recording out of turn).
+        """
+        current = self.next_plan()
+        if current is None:
+            raise RuntimeError("the session is finished; no trial to record")
+        if plan is not None and plan != current:
+            raise ValueError(f"recording trial {plan.trial} but the current trial is "
+                             f"{current.trial}")
+        if len(ratings) != 3:
+            raise ValueError(f"need 3 ratings (speed, position, steering), got {len(ratings)}")
+        stored = tuple(self.config.quantise(r) for r in ratings)
+        self._ratings.append(stored)  # type: ignore[arg-type]
+        self._theta = self._next_theta(current, stored)
+        return stored  # type: ignore[return-value]
+
+    def _next_theta(self, plan: TrialPlan, ratings) -> tuple[int, int, int]:
+        if plan.trial_in_block == self.config.trials_per_block:
+            return LINEAR  # the next block starts on the linear model
+        if plan.trial_type != "adaptive":
+            return self._theta  # control ratings never choose the next model
+        return tuple(int(likert_to_theta(r)) for r in ratings)  # type: ignore[return-value]
+
+    def _plan(self, index: int, theta: tuple[int, int, int]) -> TrialPlan:
+        per = self.config.trials_per_block
+        d = self._draws[index]
+        if d.trial_type == "adaptive":
+            model, th = theta_name(theta), theta
+        elif d.trial_type == "fixed":
+            model, th = FIXED_NAME, None
+        else:
+            model, th = HUMAN_PREFIX + str(d.drive), None
+        return TrialPlan(
+            block=index // per + 1, trial=index + 1, trial_in_block=index % per + 1,
+            trial_type=d.trial_type, model=model, theta=th, direction=d.direction,
+            colour=d.colour, drive=d.drive, seed=d.seed,
+        )
+
+    # -- resume ------------------------------------------------------------------------------
+
+    @classmethod
+    def replay(cls, config: SessionConfig, drives: Sequence[HumanDrive],
+               rows: Sequence[Mapping]) -> Session:
+        """The session after the stored ``rows`` (trials.csv rows, in order): their ratings are
+        replayed, and every row must match what the plan says it was, or ValueError."""
+        session = cls(config, tuple(drives))
+        for i, row in enumerate(rows):
+            plan = session.next_plan()
+            if plan is None:
+                raise ValueError(f"{len(rows)} stored trials but the design has "
+                                 f"{config.n_trials}")
+            _check_row_matches(plan, row, i)
+            ratings = [float(row[f"rating_{a}"]) for a in ("speed", "position", "steering")]
+            stored = session.record(ratings)
+            if any(abs(s - r) > 1e-9 for s, r in zip(stored, ratings, strict=True)):
+                raise ValueError(f"trial {plan.trial}: stored ratings {ratings} are not "
+                                 f"{config.sliders} slider values")
+        return session
+
+
+def _check_row_matches(plan: TrialPlan, row: Mapping, i: int) -> None:
+    expect = {"trial": plan.trial, "block": plan.block, "trial_in_block": plan.trial_in_block,
+              "trial_type": plan.trial_type, "model": plan.model, "direction": plan.direction,
+              "colour": plan.colour}
+    for key, want in expect.items():
+        got = row.get(key)
+        if str(got).strip() != str(want):
+            raise ValueError(f"stored row {i + 1} has {key} {got!r} but the session plan says "
+                             f"{want!r} (different seed, design or data?)")
+
+
+def _draw_schedule(config: SessionConfig, drives: Sequence[HumanDrive]) -> list[_Draws]:
+    """Every rating-independent draw of the session, block by block, from one Generator."""
+    rng = np.random.default_rng(config.seed)
+    per = config.trials_per_block
+    by_direction = {d: sorted(x.name for x in drives if x.direction == d) for d in DIRECTIONS}
+    out: list[_Draws] = []
+    for _ in range(config.blocks):
+        half = [DIRECTIONS[0], DIRECTIONS[1]] * (per // 2)
+        if per % 2:
+            half.append(DIRECTIONS[int(rng.integers(2))])
+        directions = [half[i] for i in rng.permutation(per)]
+        colours = rng.integers(len(COLOURS), size=per)
+        seeds = rng.integers(2**31 - 1, size=per)
+        kind = str(config.control_kinds[int(rng.integers(len(config.control_kinds)))]) \
+            if config.control_trial else None
+        control_drive = None
+        if kind == "human":
+            control_dir = directions[config.control_trial - 1]
+            options = by_direction[control_dir]
+            if not options:  # no recording that way: the drive's own direction, still balanced
+                everyone = sorted(drives, key=lambda x: x.name)
+                pick = everyone[int(rng.integers(len(everyone)))]
+                control_drive, c = pick.name, config.control_trial - 1
+                swap = [i for i, d in enumerate(directions) if d == pick.direction and i != c]
+                if swap:
+                    directions[swap[0]] = directions[c]
+                directions[c] = pick.direction
+            else:
+                control_drive = options[int(rng.integers(len(options)))]
+        for k in range(per):
+            is_control = config.control_trial and k == config.control_trial - 1
+            out.append(_Draws(
+                trial_type=kind if is_control else "adaptive",  # type: ignore[arg-type]
+                direction=directions[k], colour=COLOURS[int(colours[k])],
+                drive=control_drive if is_control and kind == "human" else None,
+                seed=int(seeds[k]),
+            ))
+    return out
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int | np.integer) and not isinstance(v, bool)
