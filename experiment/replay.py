@@ -34,7 +34,6 @@ import numpy as np
 
 from experiment import drives as drive_files
 from jaxcross.render import CAR_COLOURS
-from jaxcross.types import DIRECTION_NAMES
 
 DIRECTION_ALIASES = {"right": 0, "left_to_right": 0, "left": 1, "right_to_left": 1}
 
@@ -162,8 +161,17 @@ def plan(args) -> list[Callable]:
 def _palette_image(first_frames: list[np.ndarray]):
     from PIL import Image
 
+    from jaxcross.render import CAR_RGB
+
+    # 240 colours fitted to the scenes, plus every car body colour exactly (median cut alone
+    # turns a white car cream: it is a small part of the picture).
     stacked = Image.fromarray(np.concatenate(first_frames, axis=0))
-    return stacked.quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    fitted = stacked.quantize(240, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    cars = [c for rgb in CAR_RGB.values() for c in (rgb, tuple(int(v * 0.8) for v in rgb))]
+    palette = fitted.getpalette()[: 240 * 3] + [v for c in cars for v in c]
+    target = Image.new("P", (1, 1))
+    target.putpalette(palette)
+    return target
 
 
 def _nudge(p_frame: np.ndarray, palette: np.ndarray) -> None:
@@ -196,9 +204,11 @@ def save_gif(path, factories, every: int = 1, fps: int = 60):
     def frames() -> Iterator[Image.Image]:
         previous = None
         for episode in episodes:
-            scene, done = episode.scene(), False
+            scene, done, shown = episode.scene(), False, -1
             while True:
-                if episode.t % every == 0 or done:
+                # one frame per kept env step; a drive that runs out ends without a new step
+                if (episode.t % every == 0 or done) and episode.t != shown:
+                    shown = episode.t
                     rgb = Image.fromarray(renderer.to_array(scene))
                     p = np.asarray(rgb.quantize(palette=pal_img, dither=Image.Dither.NONE)).copy()
                     if previous is not None and np.array_equal(p, previous):
@@ -241,7 +251,7 @@ def main(args) -> int:
         factories = plan(args)
         if args.save:
             n, trajectories = save_gif(args.save, factories, args.every)
-            outcomes = ", ".join(f"{DIRECTION_NAMES.index(t.direction)}:{t.outcome}@{t.steps}"
+            outcomes = ", ".join(f"{t.direction}: {t.outcome} at step {t.steps}"
                                  for t in trajectories)
             print(f"wrote {args.save}: {n} frames, {len(trajectories)} episodes ({outcomes})")
         else:

@@ -326,3 +326,43 @@ def _draw_schedule(config: SessionConfig, drives: Sequence[HumanDrive]) -> list[
 
 def _is_int(v) -> bool:
     return isinstance(v, int | np.integer) and not isinstance(v, bool)
+
+
+def required_models(config: SessionConfig) -> list[str]:
+    """Zoo model names a session may need: all 125 variants, plus "fixed" if it can be drawn."""
+    from jaxcross.presets import variant_grid
+
+    names = [theta_name(v.theta) for v in variant_grid()]
+    if config.control_trial and "fixed" in config.control_kinds:
+        names.append(FIXED_NAME)
+    return names
+
+
+def check_zoo(zoo, config: SessionConfig) -> None:
+    """ValueError (one line) if ``zoo`` lacks a model the session may need."""
+    missing = [n for n in required_models(config) if n not in zoo]
+    if missing:
+        shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5
+                                          else "")
+        raise ValueError(f"zoo {zoo.path} lacks {len(missing)} model(s) the session needs "
+                         f"(all 125 θ variants and 'fixed'): {shown}")
+
+
+def env_params(config: SessionConfig, plan: TrialPlan):
+    """The ``EnvParams`` a trial runs in: the preset, the model's θ/reward (rewards are only
+    shown to researchers; the dynamics are the same for all), capped at ``max_steps``."""
+    from jaxcross.presets import make_params
+
+    reward = "fixed" if plan.trial_type == "fixed" else "shaped"
+    params = make_params(config.preset, plan.theta or LINEAR, reward)
+    return cap_steps(params, config.max_steps)
+
+
+def cap_steps(params, max_steps: int | None):
+    """``params`` with the time limit lowered to ``max_steps`` (a truncation, as any time-out)."""
+    if max_steps is None:
+        return params
+    import jax.numpy as jnp
+
+    limit = jnp.minimum(params.time_limit, jnp.asarray(max_steps, params.time_limit.dtype))
+    return params.replace(time_limit=limit)

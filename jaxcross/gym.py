@@ -14,9 +14,8 @@ or, with nothing imported but gymnasium, through the module-qualified id
 
 Spaces (one env):
   * observation: ``Box(14,)`` float32 — ``[car left, top, 60, 30, 0, 0, 0, 0, ped left, top, 16,
-    25, goal x, goal y]`` in raw pixels (see ``jaxcross.types``). The bounds hold for every state
-    the random pedestrian can reach: the car centre stays on screen (the mask), a present
-    pedestrian is at most one step (< 32 px) off screen.
+    25, goal x, goal y]`` in raw pixels (see ``jaxcross.types``); bounds in
+    ``observation_bounds``.
   * action: ``Discrete(25)`` — ``a < 24`` moves in direction ``a % 8`` at ``a // 8 + 1`` px,
     24 is the no-op.
 
@@ -35,16 +34,17 @@ Randomness: ``reset(seed=s)`` derives a JAX key from ``s`` (``seed_to_key``; for
 ``jax.random.key(s)``) and threads it through every later reset and step, so the same seed and
 actions give the same episode. (The single env draws its pedestrian's uniforms from that key
 ``DRAW_BLOCK`` steps at a time and feeds them to ``jaxcross.step_with_draws``: a key split per
-step would cost more than the step itself on a CPU.) ``options={"direction": 0 | 1}`` fixes the scenario of that
-reset (0 left→right, 1 right→left); the constructor's ``direction`` fixes it for every reset;
-otherwise it is drawn.
+step would cost more than the step itself on a CPU.) ``options={"direction": 0 | 1}`` fixes the
+scenario of that reset (0 left→right, 1 right→left); the constructor's ``direction`` fixes it
+for every reset; otherwise it is drawn.
 
 The vector env (``CrossingVectorEnv``, ``vector_entry_point`` of the registration) steps all N
 envs in one jitted, vmapped ``jaxcross.step_auto_with_draws`` call and resets finished envs in
 the same step (``AutoresetMode.SAME_STEP``): the returned observation of a finished env is the
-first of its next episode; ``info["final_obs"]`` (N, 14) holds the finished episode's last
-observation and ``info["final_info"]`` its step info (its ``action_mask`` is the final
-observation's), both valid where ``info["_final_obs"]`` is True.
+first of its next episode; ``info["final_obs"]`` holds the finished episode's last observation
+as a dense float32 (N, 14) array (not ``SyncVectorEnv``'s object array: index it with the mask)
+and ``info["final_info"]`` its step info (its ``action_mask`` is the final observation's), both
+valid where ``info["_final_obs"]`` is True. Every other info key ``k`` comes with ``_k``.
 
 The jitted core functions live at module level: traced ``EnvParams`` make one compilation serve
 every preset, θ and reward kind (one per batch size for the vector env).
@@ -114,14 +114,20 @@ def seed_to_key(seed: int) -> jax.Array:
 
 
 def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) float32[14] of every observation the env can return."""
+    """(low, high) float32[14] of every observation the env can return.
+
+    Car: its centre stays on screen (the mask). The unused second-vehicle slot (always zeros)
+    gets a car's bounds, and sizes range from 0, so no entry has low == high (Gymnasium warns
+    about those on every ``make``). Pedestrian: at most one step (< 32 px) off screen, zeros once
+    gone."""
     half_w, half_h = CAR_W // 2, CAR_H // 2
+    car_low = [-half_w, -half_h, 0, 0]
+    car_high = [SCREEN_W - 1 - half_w, SCREEN_H - 1 - half_h, CAR_W, CAR_H]
     low = np.array(
-        [-half_w, -half_h, CAR_W, CAR_H, 0, 0, 0, 0, -PED_MARGIN - PED_W, -PED_MARGIN - PED_H,
-         0, 0, GOAL_POINT[:, 0].min(), GOAL_POINT[:, 1].min()], np.float32)
+        [*car_low, *car_low, -PED_MARGIN - PED_W, -PED_MARGIN - PED_H, 0, 0,
+         GOAL_POINT[:, 0].min(), GOAL_POINT[:, 1].min()], np.float32)
     high = np.array(
-        [SCREEN_W - 1 - half_w, SCREEN_H - 1 - half_h, CAR_W, CAR_H, 0, 0, 0, 0,
-         SCREEN_W + PED_MARGIN, SCREEN_H + PED_MARGIN, PED_W, PED_H,
+        [*car_high, *car_high, SCREEN_W + PED_MARGIN, SCREEN_H + PED_MARGIN, PED_W, PED_H,
          GOAL_POINT[:, 0].max(), GOAL_POINT[:, 1].max()], np.float32)
     return low, high
 
@@ -205,9 +211,10 @@ def _step_packed(state, action, draw, params):
     """``step_with_draws`` with its outputs packed into two arrays (one host transfer)."""
     obs, state, reward, terminated, truncated, info = core.step_with_draws(
         state, action, draw, params)
+    dtype = jnp.result_type(float)  # float64 under jax_enable_x64: the reward keeps its bits
     floats = jnp.concatenate([
-        obs.features,
-        jnp.stack([reward, *(info[k] for k in _FLOAT_INFO)]).astype(jnp.float32),
+        obs.features.astype(dtype),
+        jnp.stack([reward, *(info[k] for k in _FLOAT_INFO)]).astype(dtype),
     ])
     ints = jnp.concatenate([
         obs.action_mask.astype(jnp.int32),
@@ -235,7 +242,6 @@ _DRAW_BLOCK = jax.jit(_draw_block)
 _STEP = jax.jit(_step_packed)
 _VECTOR_RESET = jax.jit(_vector_reset)
 _VECTOR_STEP = jax.jit(_vector_step)
-
 
 
 # ----------------------------------------------------------------------------- single env
@@ -300,7 +306,7 @@ class CrossingEnv(gymnasium.Env):
         self._next_draw += 1
         self._state, floats, ints = _STEP(self._state, action, draw, self.params)
         floats, ints = jax.device_get((floats, ints))
-        features, reward = floats[:OBS_SIZE], floats[OBS_SIZE]
+        features, reward = floats[:OBS_SIZE].astype(np.float32), floats[OBS_SIZE]
         mask, flags = ints[:NUM_ACTIONS], ints[NUM_ACTIONS:]
         previous = self._obs
         self._set_obs(features, mask)

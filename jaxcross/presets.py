@@ -97,7 +97,8 @@ def _check_reward(reward: str) -> bool:
 def _check_exponents(exponents) -> np.ndarray:
     e = np.asarray(exponents, dtype=float)
     if e.shape != (3,):
-        raise ValueError(f"exponents must be 3 numbers (speed, position, steering), got {exponents!r}")
+        raise ValueError(
+            f"exponents must be 3 numbers (speed, position, steering), got {exponents!r}")
     if not np.all(np.isfinite(e)) or np.any(e <= 0):
         raise ValueError(f"exponents must be finite and > 0, got {exponents!r}")
     return e

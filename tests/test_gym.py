@@ -20,11 +20,6 @@ UNIT = [(0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1), (1, 0), (1, 1)]
 MOVES = [(UNIT[a % 8][0] * (a // 8 + 1), UNIT[a % 8][1] * (a // 8 + 1)) for a in range(24)]
 MOVES.append((0, 0))
 
-pytestmark = pytest.mark.filterwarnings(
-    # Constant observation entries (car size, the unused slot) have equal low and high bounds.
-    "ignore:.*maximum and minimum values are equal:UserWarning")
-
-
 def hand_mask(car_left, car_top):
     """The spec's mask: a move is valid iff the car centre after it stays on screen."""
     cx, cy = car_left + 30, car_top + 15
@@ -90,6 +85,7 @@ def test_reset_seed_is_reproducible(preset):
     env_a, env_b = (gym.make(ENV_ID, preset=preset) for _ in range(2))
     frames_a, rewards_a = rollout(env_a, 11)
     frames_b, rewards_b = rollout(env_b, 11)
+    assert all(frame in env_a.observation_space for frame in frames_a)
     np.testing.assert_array_equal(frames_a, frames_b)
     np.testing.assert_array_equal(rewards_a, rewards_b)
     frames_c, _ = rollout(env_a, 11)  # the same env, seeded again

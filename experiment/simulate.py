@@ -1,0 +1,432 @@
+"""``python -m experiment simulate``: whole sessions with simulated participants, headless.
+
+    python -m experiment simulate --zoo RUN --n 124 --out DIR [--seed S] [--preset paper]
+
+Each simulated participant (``experiment.raters``) runs the real session logic
+(``experiment.session``: Algorithm 1) and writes the real files (``experiment.storage``: the same
+``session.json``, ``trials.csv`` and trajectories as a lab session, resumable the same way). The
+trials of all participants that are due run together: one jitted, vmapped ``lax.scan`` over the
+env's own ``step_with_pedestrian`` steps every participant's current trial at once, the car
+driven by that trial's zoo model (greedy, the same weights in float32) or by a human recording,
+the pedestrian by the participant's walking policy (2 px key moves, clamped to the screen, as the
+live loop does). Then each participant rates their trial from its trajectory, and Algorithm 1
+picks their next model.
+
+At the end a summary says whether Algorithm 1 moved toward the raters' hidden preferences: each
+rater's preferred θ* is the variant whose behaviour they would rate best (from a calibration run
+of all 125 variants), and the summary compares first and last trials of the blocks. The hidden
+preferences are saved in ``DIR/_simulated_raters.json`` (ignored by the analysis).
+
+Files are written without fsync by default (``--fsync`` to enable): a killed process loses
+nothing either way; fsync only guards against power loss, which a simulation can simply rerun.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from datetime import UTC, datetime, timedelta  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from experiment import raters as raters_mod  # noqa: E402
+from experiment import storage  # noqa: E402
+from experiment.session import (  # noqa: E402
+    DIRECTIONS,
+    LINEAR,
+    Session,
+    SessionConfig,
+    TrialPlan,
+    cap_steps,
+    check_zoo,
+)
+from jaxcross.zoo import FIXED_NAME, ZooError, theta_name  # noqa: E402
+
+OUTCOME_CODES = ("goal", "collision", "timeout", "timeout")  # 3: the recording ran out
+FPS = 60
+
+
+# ------------------------------------------------------------------------ batched episodes
+
+
+class BatchRunner:
+    """Runs one trial per row for a fixed number of rows, all in one jitted call.
+
+    Models: every zoo model in stack order; params: one per zoo model (its θ / reward, the
+    preset, the step cap), plus the linear shaped params used by human-driven rows."""
+
+    def __init__(self, zoo, preset: str = "paper", max_steps: int | None = None, drives=()):
+        import jax
+        import jax.numpy as jnp
+
+        from jaxcross.presets import make_params
+        from jaxcross.types import stack_params
+
+        self.zoo = zoo
+        self.index = {name: i for i, name in enumerate(zoo.names)}
+        params = []
+        for m in zoo.models:
+            reward = "fixed" if m.reward == "fixed" else "shaped"
+            params.append(cap_steps(make_params(preset, m.theta or LINEAR, reward), max_steps))
+        params.append(cap_steps(make_params(preset, LINEAR, "shaped"), max_steps))
+        self.human_params = len(params) - 1
+        self.params = stack_params(params)
+        self.horizon = int(np.max(np.asarray(self.params.time_limit)))
+        n_layers = len(zoo.network["layers"]) - 1
+        self.weights = tuple((jnp.asarray(zoo.weights[f"layer{k}.weight"]),
+                              jnp.asarray(zoo.weights[f"layer{k}.bias"]))
+                             for k in range(n_layers))
+        self.shift = jnp.asarray(zoo.network["input_shift"], jnp.float32)
+        self.scale = jnp.asarray(zoo.network["input_scale"], jnp.float32)
+        self.drives = {d.name: i for i, d in enumerate(drives)}
+        longest = max([len(d.actions) for d in drives] + [1])
+        table = np.full((max(1, len(drives)), longest), 24, np.int32)
+        lengths = np.zeros(max(1, len(drives)), np.int32)
+        for i, d in enumerate(drives):
+            table[i, :len(d.actions)] = d.actions
+            lengths[i] = len(d.actions)
+        self.drive_table, self.drive_lengths = jnp.asarray(table), jnp.asarray(lengths)
+        self._fn = jax.jit(self._rollout)
+
+    def _rollout(self, weights, shift, scale, all_params, drive_table, drive_lengths,
+                 model_idx, param_idx, direction, use_rec, drive_idx, moves, caution):
+        import jax
+        import jax.numpy as jnp
+
+        from jaxcross import dqn, env
+        from jaxcross.types import PED_H, PED_W, SCREEN_H, SCREEN_W
+
+        bound = jnp.array([SCREEN_W - PED_W, SCREEN_H - PED_H], jnp.float32)
+
+        def one(m, p, d, rec_on, di, mv, cau):
+            layers = [(w[m], b[m]) for w, b in weights]
+            params = jax.tree.map(lambda x: x[p], all_params)
+            rec, rec_len = drive_table[di], drive_lengths[di]
+            state = env.initial_state(d, jnp.asarray(env.KEYBOARD_SPAWN, jnp.float32), params)
+            obs = env.observe(state)
+
+            def body(carry, t):
+                state, obs, done, outcome = carry
+                x = (obs.features - shift) * scale
+                for k, (w, b) in enumerate(layers):
+                    x = w @ x + b
+                    if k < len(layers) - 1:
+                        x = jax.nn.relu(x)
+                action = jnp.where(rec_on, rec[jnp.minimum(t, rec.shape[0] - 1)],
+                                   dqn.masked_argmax(x, obs.action_mask))
+                out_of_drive = rec_on & (t >= rec_len)
+                car_cx, ped_cx = state.car[0] + 30.0, state.ped[0] + PED_W / 2
+                at_kerb = (state.ped[1] >= raters_mod.ROAD_BOTTOM) & (
+                    state.ped[1] < raters_mod.ROAD_BOTTOM + 12)
+                wait = (cau > 0) & at_kerb & (jnp.abs(car_cx - ped_cx) < cau)
+                want = jnp.where(wait, 0.0, mv[t])
+                move = jnp.clip(state.ped + want, 0.0, bound) - state.ped
+                obs2, state2, _, term, trunc, info = env.step_with_pedestrian(
+                    state, action, move, params)
+                live = ~done & ~out_of_drive
+                ended = live & (term | trunc)
+                code = jnp.where(info["collision"], 1, jnp.where(info["goal"], 0, 2))
+                outcome = jnp.where(ended, code, jnp.where(~done & out_of_drive, 3, outcome))
+                keep = lambda new, old: jax.tree.map(  # noqa: E731
+                    lambda a, b: jnp.where(live, a, b), new, old)
+                carry = (keep(state2, state), keep(obs2, obs), done | out_of_drive | ended,
+                         outcome)
+                return carry, (obs2.features[:2], obs2.features[8:11], info["action"], live,
+                               move)
+
+            init = (state, obs, jnp.array(False), jnp.array(2, jnp.int32))
+            (_, _, _, outcome), ys = jax.lax.scan(body, init, jnp.arange(self.horizon))
+            return (*ys, outcome)
+
+        return jax.vmap(one)(model_idx, param_idx, direction, use_rec, drive_idx, moves,
+                             caution)
+
+    def run(self, plans: list[TrialPlan | None], moves: np.ndarray, caution: np.ndarray
+            ) -> list[dict | None]:
+        """One trajectory dict per plan (None rows are padding and return None)."""
+        from jaxcross.env import KEYBOARD_SPAWN
+        from jaxcross.types import CAR_START
+
+        n = len(plans)
+        model_idx = np.zeros(n, np.int32)
+        param_idx = np.zeros(n, np.int32)
+        direction = np.zeros(n, np.int32)
+        use_rec = np.zeros(n, bool)
+        drive_idx = np.zeros(n, np.int32)
+        for i, plan in enumerate(plans):
+            if plan is None:
+                continue
+            direction[i] = plan.direction_index
+            if plan.trial_type == "human":
+                use_rec[i], drive_idx[i] = True, self.drives[plan.drive]
+                param_idx[i] = self.human_params
+            else:
+                model_idx[i] = param_idx[i] = self.index[plan.model]
+        out = self._fn(self.weights, self.shift, self.scale, self.params, self.drive_table,
+                       self.drive_lengths, model_idx, param_idx, direction, use_rec, drive_idx,
+                       moves.astype(np.float32), caution.astype(np.float32))
+        car, ped, actions, live, ped_moves, outcome = (np.asarray(a) for a in out)
+        results: list[dict | None] = []
+        for i, plan in enumerate(plans):
+            if plan is None:
+                results.append(None)
+                continue
+            steps = int(live[i].sum())
+            start = [int(v) for v in CAR_START[direction[i]]]
+            car_list = [start] + [[int(x), int(y)] for x, y in car[i, :steps]]
+            ped_list = [[float(KEYBOARD_SPAWN[0]), float(KEYBOARD_SPAWN[1])]] + [
+                [float(p[0]), float(p[1])] if p[2] > 0 else None for p in ped[i, :steps]]
+            code = int(outcome[i])
+            results.append({
+                "car": car_list, "pedestrian": ped_list,
+                "actions": [int(a) for a in actions[i, :steps]],
+                "ped_moves": [[float(x), float(y)] for x, y in ped_moves[i, :steps]],
+                "outcome": OUTCOME_CODES[code],
+                "end": ("goal", "collision", "timeout", "end_of_drive")[code],
+                "steps": steps,
+            })
+        return results
+
+
+# ------------------------------------------------------------------------ calibration
+
+
+def preferred_thetas(runner: BatchRunner, raters, seed: int) -> dict[str, tuple[int, int, int]]:
+    """Each rater's θ*: the variant whose behaviour (both directions, a few walkers) they rate
+    best without noise; ties go to the variant nearest linear."""
+    from jaxcross.presets import variant_grid
+
+    grid = variant_grid()
+    walkers = raters_mod.make_raters(4, seed=seed + 7_777)
+    plans, moves, caution = [], [], []
+    for v in grid:
+        for d in DIRECTIONS:
+            for w in walkers:
+                plans.append(TrialPlan(1, 1, 1, "adaptive", theta_name(v.theta), v.theta, d,
+                                       "blue"))
+                moves.append(w.walk(0, runner.horizon))
+                caution.append(w.walker.caution_px)
+    trajectories = runner.run(plans, np.stack(moves), np.asarray(caution))
+    per_variant: list[list[raters_mod.Behaviour]] = [[] for _ in grid]
+    per = len(DIRECTIONS) * len(walkers)
+    for j, tr in enumerate(trajectories):
+        per_variant[j // per].append(raters_mod.behaviour(tr["car"], tr["pedestrian"],
+                                                          tr["outcome"]))
+    best = {}
+    for r in raters:
+        scores = [np.mean([r.preference.expected(b).sum() for b in bs]) for bs in per_variant]
+        top = max(scores)
+        near = [v for v, s in zip(grid, scores, strict=True) if s >= top - 1e-9]
+        best[r.participant] = min(near, key=lambda v: sum(map(abs, v.theta))).theta
+    return best
+
+
+# ------------------------------------------------------------------------ the simulation
+
+
+def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = None,
+             drives=None, durable: bool = False, calibrate: bool = True, prefix: str = "SIM",
+             log=print) -> dict:
+    """Run (or resume) ``n`` simulated sessions into ``out``; returns the summary dict."""
+    from experiment.drives import default_human_drives
+    from jaxcross.zoo import load
+
+    t0 = time.perf_counter()
+    zoo = load(zoo_path)
+    raters = raters_mod.make_raters(n, seed=seed, prefix=prefix)
+    base = dict(config_kw or {})
+    probe = SessionConfig(**base, seed=0)
+    check_zoo(zoo, probe)
+    drives = list(default_human_drives() if drives is None else drives)
+    if not probe.uses_human_drives:
+        drives = []
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    sessions, stores, skipped = {}, {}, []
+    for r in raters:
+        config = SessionConfig(**base, seed=int(np.random.SeedSequence((seed, r.index))
+                                                .generate_state(1)[0] % (2**31 - 1)))
+        try:
+            store, session = storage.start_session(
+                out, r.participant, config, zoo_sha256=zoo.sha256, drives=drives,
+                info={"zoo": zoo.path.name, "simulated": True, "simulation_seed": seed},
+                durable=durable)
+        except storage.SessionFinishedError:
+            skipped.append(r.participant)
+            continue
+        sessions[r.participant], stores[r.participant] = session, store
+    runner = BatchRunner(zoo, probe.preset, probe.max_steps, drives)
+    t_setup = time.perf_counter() - t0
+    by_name = {r.participant: r for r in raters}
+    clock = {p: datetime.now(UTC) for p in sessions}
+    try:
+        while True:
+            due = [p for p, s in sessions.items() if not s.finished]
+            if not due:
+                break
+            plans: list[TrialPlan | None] = [None] * len(raters)
+            moves = np.zeros((len(raters), runner.horizon, 2), np.float32)
+            caution = np.zeros(len(raters), np.float32)
+            for p in due:
+                r = by_name[p]
+                plan = sessions[p].next_plan()
+                plans[r.index] = plan
+                moves[r.index] = r.walk(plan.trial, runner.horizon)
+                caution[r.index] = r.walker.caution_px
+            for p, tr in zip([r.participant for r in raters], runner.run(plans, moves, caution),
+                             strict=True):
+                if tr is None:
+                    continue
+                _finish_trial(by_name[p], sessions[p], stores[p], plans[by_name[p].index], tr,
+                              clock)
+        for p, store in stores.items():
+            if sessions[p].finished and not store.meta.get("finished"):
+                store.finish()
+    finally:
+        for store in stores.values():
+            store.close()
+    t_trials = time.perf_counter() - t0 - t_setup
+
+    summary = {"participants": n, "ran": len(sessions), "already_finished": len(skipped),
+               "setup_s": round(t_setup, 2), "trials_s": round(t_trials, 2)}
+    if calibrate:
+        t1 = time.perf_counter()
+        best = preferred_thetas(runner, raters, seed)
+        summary["calibration_s"] = round(time.perf_counter() - t1, 2)
+        summary.update(_summary(out, raters, best, probe))
+        storage.atomic_write(out / "_simulated_raters.json", (json.dumps({
+            "seed": seed, "zoo_sha256": zoo.sha256,
+            "raters": [{**r.describe(), "preferred_theta": list(best[r.participant])}
+                       for r in raters]}, indent=1) + "\n").encode(), durable)
+    summary["total_s"] = round(time.perf_counter() - t0, 2)
+    log(_format_summary(summary))
+    return summary
+
+
+def _finish_trial(rater, session: Session, store: storage.SessionStore, plan: TrialPlan,
+                  tr: dict, clock: dict) -> None:
+    b = raters_mod.behaviour(tr["car"], tr["pedestrian"], tr["outcome"])
+    answer = rater.rate(plan.trial, b, session.config.sliders == "snapped")
+    ratings = session.record(answer["ratings"], plan)
+    started = clock[rater.participant]
+    ended = started + timedelta(seconds=tr["steps"] / FPS + answer["rt_safety_s"]
+                                + answer["rt_av_s"])
+    clock[rater.participant] = ended + timedelta(seconds=2)
+    dist = raters_mod.min_distance_px(tr["car"], tr["pedestrian"])
+    row = storage.trial_row(
+        rater.participant, plan, ratings=ratings, rating_av=answer["rating_av"],
+        rt_safety_s=answer["rt_safety_s"], rt_av_s=answer["rt_av_s"], outcome=tr["outcome"],
+        steps=tr["steps"], started_at=started.isoformat(timespec="milliseconds"),
+        ended_at=ended.isoformat(timespec="milliseconds"), min_distance_px=dist)
+    trajectory = {**tr, "trial": plan.trial, "model": plan.model, "direction": plan.direction,
+                  "colour": plan.colour, "pedestrian_control": "simulated"}
+    store.append_trial(row, trajectory)
+
+
+def _summary(out: Path, raters, best, config: SessionConfig) -> dict:
+    """Mean |θ − θ*| (L1 over the three aspects) and ratings at the first vs the last adaptive
+    trial of each block, over all simulated participants."""
+    import csv
+
+    first_d, last_d, first_r, last_r = [], [], [], []
+    for r in raters:
+        path = out / r.participant / storage.TRIALS_FILE
+        if not path.is_file():
+            continue
+        with path.open(newline="") as fh:
+            rows = [x for x in csv.DictReader(fh) if x["trial_type"] == "adaptive"]
+        star = np.asarray(best[r.participant])
+        for b in range(1, config.blocks + 1):
+            block = [x for x in rows if int(x["block"]) == b]
+            if len(block) < 2:
+                continue
+            for x, dists, rats in ((block[0], first_d, first_r), (block[-1], last_d, last_r)):
+                th = np.array([int(x[f"theta_{a}"]) for a in raters_mod.ASPECTS])
+                dists.append(np.abs(th - star).sum())
+                rats.append(np.mean([float(x[f"rating_{a}"]) for a in raters_mod.ASPECTS]))
+    stars = np.array(list(best.values()))
+    return {
+        "mean_theta_distance_first": round(float(np.mean(first_d)), 3) if first_d else None,
+        "mean_theta_distance_last": round(float(np.mean(last_d)), 3) if last_d else None,
+        "mean_rating_first": round(float(np.mean(first_r)), 3) if first_r else None,
+        "mean_rating_last": round(float(np.mean(last_r)), 3) if last_r else None,
+        "blocks_compared": len(first_d),
+        "mean_preferred_theta": [round(float(v), 2) for v in stars.mean(axis=0)],
+    }
+
+
+def _format_summary(s: dict) -> str:
+    lines = [f"simulated {s['ran']} session(s) ({s['already_finished']} already finished) in "
+             f"{s.get('total_s', 0):.1f} s (setup {s['setup_s']:.1f} s, trials "
+             f"{s['trials_s']:.1f} s)"]
+    if s.get("blocks_compared"):
+        lines.append(
+            f"Algorithm 1 vs the raters' hidden preferred θ* (mean L1 |θ − θ*|, first → last "
+            f"adaptive trial of {s['blocks_compared']} blocks): "
+            f"{s['mean_theta_distance_first']:.2f} → {s['mean_theta_distance_last']:.2f}; "
+            f"mean rating {s['mean_rating_first']:+.2f} → {s['mean_rating_last']:+.2f}; "
+            f"mean θ* (speed, position, steering) = {tuple(s['mean_preferred_theta'])}")
+        moved = s["mean_theta_distance_last"] < s["mean_theta_distance_first"]
+        lines.append("→ moves toward the preferences" if moved else
+                     "→ does NOT move toward the preferences (on average)")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------ CLI
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--zoo", required=True, help="run folder, .safetensors or manifest")
+    parser.add_argument("--n", type=int, default=124, help="simulated participants (124)")
+    parser.add_argument("--out", required=True, help="sessions folder (one folder each)")
+    parser.add_argument("--seed", type=int, default=0, help="simulation seed (0)")
+    parser.add_argument("--preset", default="paper", choices=("paper", "reference"))
+    parser.add_argument("--blocks", type=int, default=5)
+    parser.add_argument("--trials-per-block", type=int, default=10)
+    parser.add_argument("--control-trial", type=int, default=7,
+                        help="1-based control position in each block; 0 for none (7)")
+    parser.add_argument("--controls", default="fixed,human",
+                        help="control kinds to draw from: fixed, human or fixed,human")
+    sliders = parser.add_mutually_exclusive_group()
+    sliders.add_argument("--snapped", action="store_true", help="whole-point ratings")
+    sliders.add_argument("--continuous", action="store_true", help="2-decimal ratings (default)")
+    parser.add_argument("--max-steps", type=int, default=None, help="cap on a trial's steps")
+    parser.add_argument("--drives", default=None, help="human drive file (default: shipped)")
+    parser.add_argument("--fsync", action="store_true", help="fsync every write (slower)")
+    parser.add_argument("--no-calibrate", action="store_true",
+                        help="skip the θ* calibration and the summary's preference check")
+    parser.add_argument("--prefix", default="SIM", help="participant ID prefix (SIM)")
+
+
+def main(args: argparse.Namespace) -> int:
+    from experiment.drives import DriveError, load
+
+    if args.n < 1:
+        print("error: --n must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        config_kw = dict(blocks=args.blocks, trials_per_block=args.trials_per_block,
+                         control_trial=args.control_trial,
+                         control_kinds=tuple(k for k in args.controls.split(",") if k),
+                         sliders="snapped" if args.snapped else "continuous",
+                         preset=args.preset, max_steps=args.max_steps)
+        SessionConfig(**config_kw)
+        drives = load(args.drives) if args.drives else None
+        simulate(args.zoo, args.out, args.n, seed=args.seed, config_kw=config_kw,
+                 drives=drives, durable=args.fsync, calibrate=not args.no_calibrate,
+                 prefix=args.prefix)
+    except (ZooError, DriveError, storage.StorageError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+__all__ = ["BatchRunner", "simulate", "preferred_thetas", "FIXED_NAME"]

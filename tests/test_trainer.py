@@ -1,0 +1,226 @@
+"""The vmapped zoo trainer: learning, per-model randomness, resume, export, sharding, NaN-free.
+
+Every in-process run shares one LearnerConfig and one model count, so the jitted chunk is
+compiled once (``make_chunk`` is memoised here for the session)."""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxcross import dqn, pipeline, runner, trainer, zoo
+from jaxcross.presets import make_params, reference_params
+from jaxcross.types import OBS_SIZE, stack_params
+
+ROOT = Path(__file__).resolve().parents[1]
+CFG = trainer.LearnerConfig(hidden=(32,), envs_per_model=8, buffer_size=2048, batch_size=32,
+                            learning_starts=256, lr=1e-3, lr_end=2e-4, iterations=4000,
+                            chunk_iterations=250)
+CHUNKS = CFG.iterations // CFG.chunk_iterations
+# Row: (name, params, key seed). Rows 0 and 1 share a key and differ only in θ; rows 0 and 2
+# share θ and differ only in the key; row 4 repeats row 0 exactly (the control).
+ROWS = [
+    ("base", make_params("paper", (0, 0, 0)), 0),
+    ("theta", make_params("paper", (2, -2, 1)), 0),
+    ("seed1", make_params("paper", (0, 0, 0)), 1),
+    ("reference", reference_params(), 0),
+    ("base_again", make_params("paper", (0, 0, 0)), 0),
+]
+NAMES = [r[0] for r in ROWS]
+
+
+def _fresh():
+    params = stack_params([r[1] for r in ROWS])
+    keys = jnp.stack([jax.random.key(r[2]) for r in ROWS])
+    return trainer.init_models(keys, params, CFG), params
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _memoised_chunk():
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(trainer, "make_chunk", functools.cache(trainer.make_chunk))
+        yield
+
+
+def _run(run_dir: Path, *, resume=False, stop_after=None):
+    models, params = _fresh()
+
+    def on_chunk(c):
+        if stop_after is not None and c == stop_after:
+            raise KeyboardInterrupt  # "killed" after this chunk's metrics, before its checkpoint
+
+    return runner.run_phase("base", models, params, CFG, model_names=NAMES, run_dir=run_dir,
+                            checkpoint_every_s=0, resume=resume, progress=False,
+                            on_chunk=on_chunk)
+
+
+def _rows(run_dir: Path):
+    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("straight")
+    models = _run(run_dir)
+    return run_dir, _host(models)
+
+
+def _host(tree):
+    """Numpy copies of every leaf (PRNG keys as their key data)."""
+    def one(x):
+        if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
+            x = jax.random.key_data(x)
+        return np.asarray(jax.device_get(x))
+
+    return jax.tree.map(one, tree)
+
+
+def _model(tree, i):
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+def _flat(tree):
+    return np.concatenate([np.ravel(x) for x in jax.tree.leaves(tree)])
+
+
+def test_short_training_run_improves_the_base_models_return(straight):
+    run_dir, _ = straight
+    rows = [r for r in _rows(run_dir) if r["model"] == "base" and r["episodes"] > 0]
+    early = np.average([r["mean_return"] for r in rows[:3]], weights=[r["episodes"] for r in rows[:3]])
+    late = np.average([r["mean_return"] for r in rows[-4:]], weights=[r["episodes"] for r in rows[-4:]])
+    assert late > early + 100, (early, late)
+
+
+def test_variants_really_differ_inside_the_vmapped_run(straight):
+    _, models = straight
+    online = [_flat(_model(models.online, i)) for i in range(len(ROWS))]
+    # The control: the same key and params give the same weights (so equality is detectable).
+    np.testing.assert_array_equal(online[0], online[4])
+    # Same key, different θ: different weights and different rewards in the replay buffer.
+    assert not np.array_equal(online[0], online[1])
+    rewards = np.asarray(models.buffer.reward)
+    assert not np.array_equal(rewards[0], rewards[1])
+    np.testing.assert_array_equal(rewards[0], rewards[4])
+    # Same θ, different key: different weights and different experience.
+    assert not np.array_equal(online[0], online[2])
+    assert not np.array_equal(np.asarray(models.buffer.obs[0]), np.asarray(models.buffer.obs[2]))
+
+
+def test_pipeline_gives_every_model_its_own_key():
+    from jaxcross.config import TrainConfig
+
+    base, variants = pipeline.phase_models(TrainConfig(seeds_per_variant=2))
+    for phase, specs in ((1, base), (2, variants)):
+        data = np.asarray(jax.random.key_data(pipeline._keys(0, phase, specs)))
+        assert len({row.tobytes() for row in data}) == len(specs)
+    k1 = np.asarray(jax.random.key_data(pipeline._keys(0, 1, base)))
+    k2 = np.asarray(jax.random.key_data(pipeline._keys(0, 2, base)))
+    assert not np.array_equal(k1, k2)  # phases do not reuse keys
+    # A model's key does not depend on the models beside it.
+    k_alone = np.asarray(jax.random.key_data(pipeline._keys(0, 2, variants[5:6])))
+    np.testing.assert_array_equal(k_alone[0], np.asarray(
+        jax.random.key_data(pipeline._keys(0, 2, variants)))[5])
+
+
+def test_resume_equals_uninterrupted(straight, tmp_path):
+    run_dir, want = straight
+    with pytest.raises(KeyboardInterrupt):
+        _run(tmp_path, stop_after=CHUNKS // 2)
+    meta_rows = _rows(tmp_path)
+    assert max(r["chunk"] for r in meta_rows) == CHUNKS // 2  # the killed chunk was logged
+    got = _host(_run(tmp_path, resume=True))
+    for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(got), strict=True):
+        np.testing.assert_array_equal(a, b)
+    rows = _rows(tmp_path)
+    keys = [(r["phase"], r["model"], r["chunk"]) for r in rows]
+    assert len(keys) == len(set(keys)) == CHUNKS * len(ROWS)
+    assert rows == _rows(run_dir)
+
+
+def test_reference_preset_training_is_nan_free(straight):
+    run_dir, models = straight
+    ref = _model(models, NAMES.index("reference"))
+    assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(ref.online))
+    assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(ref.target))
+    assert np.isfinite(np.asarray(ref.buffer.reward)).all()
+    losses = [r["loss"] for r in _rows(run_dir) if r["model"] == "reference"]
+    assert losses and all(x is not None and np.isfinite(x) for x in losses)
+
+
+def test_export_load_round_trip_gives_the_jax_networks_actions(straight, tmp_path):
+    _, models = straight
+    weights = pipeline.to_zoo_layers(models.online)
+    entries = [{"name": n, "reward": "shaped", "theta": None, "exponents": None,
+                "training_steps": 1, "seed": 0, "evaluation": {}} for n in NAMES]
+    network = {"type": "mlp-relu", "activation": "relu", "layers": [OBS_SIZE, *CFG.hidden, 25],
+               "input_shift": dqn.INPUT_SHIFT.tolist(), "input_scale": dqn.INPUT_SCALE.tolist()}
+    zoo.save(tmp_path, weights, entries, network=network, env={"preset": "paper"})
+    loaded = zoo.load(tmp_path)
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(0, 640, (256, OBS_SIZE)).astype(np.float32)
+    mask = rng.random((256, 25)) < 0.6
+    mask[:, 24] = True
+    net = dqn.QNetwork(CFG.hidden)
+    for i, name in enumerate(NAMES):
+        q_jax = np.asarray(net.apply(_model(models.online, i), jnp.asarray(obs)))
+        q_np = loaded.model(name).q_values(obs)
+        np.testing.assert_allclose(q_np, q_jax, rtol=1e-5, atol=1e-5)
+        a_jax = np.asarray(dqn.masked_argmax(jnp.asarray(q_jax), jnp.asarray(mask)))
+        a_np = loaded.model(name).act(obs, mask)
+        top2 = np.sort(np.where(mask, q_np, -np.inf), axis=-1)[:, -2:]
+        clear = (top2[:, 1] - top2[:, 0]) > 1e-4
+        assert clear.mean() > 0.9
+        np.testing.assert_array_equal(a_np[clear], a_jax[clear])
+
+
+_SHARD_SCRIPT = textwrap.dedent("""
+    import sys
+    import jax, numpy as np
+    from jaxcross import trainer
+    from jaxcross.presets import make_params
+    from jaxcross.types import stack_params
+    cfg = trainer.LearnerConfig(hidden=(16,), envs_per_model=4, buffer_size=256, batch_size=16,
+                                learning_starts=64, iterations=300, chunk_iterations=100)
+    params = stack_params([make_params("paper", (0, 0, 0)), make_params("paper", (1, -1, 2))])
+    models = trainer.init_models(jax.random.split(jax.random.key(7), 2), params, cfg)
+    mesh = trainer.model_mesh()
+    assert len(mesh.devices.ravel()) == int(sys.argv[2]), mesh
+    models = trainer.shard_models(models, mesh)
+    params = trainer.shard_models(params, mesh)
+    chunk = trainer.make_chunk(cfg, mesh)
+    for _ in range(cfg.iterations // cfg.chunk_iterations):
+        models = chunk(models, params)
+    leaves = jax.tree_util.tree_flatten_with_path(models.online)[0]
+    out = {jax.tree_util.keystr(p): np.asarray(x) for p, x in leaves}
+    out["buffer_reward"] = np.asarray(models.buffer.reward)
+    np.savez(sys.argv[1], **out)
+""")
+
+
+def test_two_device_sharding_equals_one_device(tmp_path):
+    script = tmp_path / "shard.py"
+    script.write_text(_SHARD_SCRIPT)
+    procs = {}
+    for n in (1, 2):
+        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={n}",
+               "JAX_PLATFORMS": "cpu"}
+        procs[n] = subprocess.Popen([sys.executable, str(script), str(tmp_path / f"w{n}.npz"),
+                                     str(n)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                    stderr=subprocess.STDOUT, text=True)
+    for n, p in procs.items():
+        out, _ = p.communicate(timeout=240)
+        assert p.returncode == 0, f"{n} device(s):\n{out[-3000:]}"
+    one, two = np.load(tmp_path / "w1.npz"), np.load(tmp_path / "w2.npz")
+    assert sorted(one.files) == sorted(two.files)
+    for k in one.files:
+        np.testing.assert_array_equal(one[k], two[k], err_msg=k)
