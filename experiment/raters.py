@@ -48,23 +48,29 @@ class Behaviour:
     stops: float  # share of steps the car stood still
 
 
-def rect_gap(car, ped) -> float:
-    """Euclidean gap between a 60×30 car rect and a 16×25 pedestrian rect at these top-lefts
-    (0 when they touch or overlap)."""
-    dx = max(0.0, ped[0] - (car[0] + CAR_W), car[0] - (ped[0] + PED_W))
-    dy = max(0.0, ped[1] - (car[1] + CAR_H), car[1] - (ped[1] + PED_H))
-    return math.hypot(dx, dy)
+def rect_gaps(car, ped) -> np.ndarray:
+    """Euclidean gaps between 60×30 car rects and 16×25 pedestrian rects at these top-lefts
+    ((N, 2) arrays; 0 where they touch or overlap)."""
+    car, ped = np.asarray(car, float).reshape(-1, 2), np.asarray(ped, float).reshape(-1, 2)
+    dx = np.maximum(0.0, np.maximum(ped[:, 0] - (car[:, 0] + CAR_W), car[:, 0] - (ped[:, 0] + PED_W)))
+    dy = np.maximum(0.0, np.maximum(ped[:, 1] - (car[:, 1] + CAR_H), car[:, 1] - (ped[:, 1] + PED_H)))
+    return np.hypot(dx, dy)
 
 
 def min_distance_px(car: Sequence, ped: Sequence) -> float | None:
     """Closest car–pedestrian gap over a trajectory (positions as saved; None entries = gone)."""
-    gaps = [rect_gap(c, p) for c, p in zip(car, ped, strict=False) if p is not None]
-    return min(gaps) if gaps else None
+    present = [i for i, p in enumerate(ped) if p is not None]
+    if not present:
+        return None
+    if len(present) == len(ped):
+        return float(rect_gaps(car[:len(ped)], ped).min())
+    return float(rect_gaps([car[i] for i in present], [ped[i] for i in present]).min())
 
 
-def behaviour(car: Sequence, ped: Sequence, outcome: str) -> Behaviour:
+def behaviour(car: Sequence, ped: Sequence, outcome: str, min_distance: float | None = None
+              ) -> Behaviour:
     """Summarise a trajectory (car top-lefts, pedestrian top-lefts or None) as a participant
-    would perceive it."""
+    would perceive it (``min_distance``: the gap, if already computed)."""
     c = np.asarray(car, dtype=float).reshape(-1, 2)
     moves = np.diff(c, axis=0)
     speed = np.abs(moves).max(axis=1) if len(moves) else np.zeros(0)
@@ -75,7 +81,7 @@ def behaviour(car: Sequence, ped: Sequence, outcome: str) -> Behaviour:
         turn = float(np.mean(np.arccos(np.clip((a * b).sum(axis=1), -1.0, 1.0))))
     else:
         turn = 0.0
-    gap = min_distance_px(car, ped)
+    gap = min_distance_px(car, ped) if min_distance is None else min_distance
     return Behaviour(
         mean_speed=float(speed.mean()) if len(speed) else 0.0,
         heading_change=turn,
@@ -99,20 +105,14 @@ class Walker:
     def moves(self, rng: np.random.Generator, horizon: int) -> np.ndarray:
         """(horizon, 2) float32 px moves, one per frame (before any caution stop)."""
         out = np.zeros((horizon, 2), np.float32)
-        t = self.start_delay
-        side, side_left = 0, 0
-        while t < horizon:
-            if rng.random() < self.pause_rate:
-                t += 1 + int(rng.geometric(1.0 / max(1, self.pause_frames)))
-                continue
-            if side_left == 0 and rng.random() < self.sidestep_rate:
-                side, side_left = int(rng.choice((-1, 1))), int(rng.integers(3, 12))
-            if side_left:
-                out[t, 0] = PED_STEP * side
-                side_left -= 1
-            if rng.random() < self.duty:
-                out[t, 1] = -PED_STEP
-            t += 1
+        walking = np.zeros(horizon, bool)
+        walking[self.start_delay:] = True
+        for t in np.flatnonzero(rng.random(horizon) < self.pause_rate):
+            walking[t:t + 1 + int(rng.geometric(1.0 / max(1, self.pause_frames)))] = False
+        out[:, 1] = np.where(walking & (rng.random(horizon) < self.duty), -PED_STEP, 0.0)
+        for t in np.flatnonzero(rng.random(horizon) < self.sidestep_rate):
+            if t >= self.start_delay:
+                out[t:t + int(rng.integers(3, 12)), 0] = PED_STEP * int(rng.choice((-1, 1)))
         return out
 
 

@@ -51,6 +51,7 @@ from jaxcross.zoo import FIXED_NAME, ZooError, theta_name  # noqa: E402
 
 OUTCOME_CODES = ("goal", "collision", "timeout", "timeout")  # 3: the recording ran out
 FPS = 60
+CHUNK = 64  # env steps per jitted call; the batch stops after the chunk in which all rows end
 
 
 # ------------------------------------------------------------------------ batched episodes
@@ -93,10 +94,28 @@ class BatchRunner:
             table[i, :len(d.actions)] = d.actions
             lengths[i] = len(d.actions)
         self.drive_table, self.drive_lengths = jnp.asarray(table), jnp.asarray(lengths)
-        self._fn = jax.jit(self._rollout)
+        self._prepare = jax.jit(self._prepare_rows)
+        self._chunk = jax.jit(self._run_chunk)
 
-    def _rollout(self, weights, shift, scale, all_params, drive_table, drive_lengths,
-                 model_idx, param_idx, direction, use_rec, drive_idx, moves, caution):
+    def _prepare_rows(self, weights, all_params, drive_table, drive_lengths, model_idx,
+                      param_idx, direction, drive_idx):
+        """Per-row weights, params, recording and initial state (keyboard spawn)."""
+        import jax
+        import jax.numpy as jnp
+
+        from jaxcross import env
+
+        def one(m, p, d, di):
+            layers = tuple((w[m], b[m]) for w, b in weights)
+            params = jax.tree.map(lambda x: x[p], all_params)
+            state = env.initial_state(d, jnp.asarray(env.KEYBOARD_SPAWN, jnp.float32), params)
+            carry = (state, env.observe(state), jnp.array(False), jnp.array(2, jnp.int32))
+            return layers, params, drive_table[di], drive_lengths[di], carry
+
+        return jax.vmap(one)(model_idx, param_idx, direction, drive_idx)
+
+    def _run_chunk(self, rows, carry, t0, use_rec, moves, caution, shift, scale):
+        """``CHUNK`` env steps of every row from step ``t0``: (carry, per-step records)."""
         import jax
         import jax.numpy as jnp
 
@@ -105,12 +124,8 @@ class BatchRunner:
 
         bound = jnp.array([SCREEN_W - PED_W, SCREEN_H - PED_H], jnp.float32)
 
-        def one(m, p, d, rec_on, di, mv, cau):
-            layers = [(w[m], b[m]) for w, b in weights]
-            params = jax.tree.map(lambda x: x[p], all_params)
-            rec, rec_len = drive_table[di], drive_lengths[di]
-            state = env.initial_state(d, jnp.asarray(env.KEYBOARD_SPAWN, jnp.float32), params)
-            obs = env.observe(state)
+        def one(row, carry, rec_on, mv, cau):
+            layers, params, rec, rec_len = row
 
             def body(carry, t):
                 state, obs, done, outcome = carry
@@ -126,7 +141,7 @@ class BatchRunner:
                 at_kerb = (state.ped[1] >= raters_mod.ROAD_BOTTOM) & (
                     state.ped[1] < raters_mod.ROAD_BOTTOM + 12)
                 wait = (cau > 0) & at_kerb & (jnp.abs(car_cx - ped_cx) < cau)
-                want = jnp.where(wait, 0.0, mv[t])
+                want = jnp.where(wait, 0.0, mv[jnp.minimum(t, mv.shape[0] - 1)])
                 move = jnp.clip(state.ped + want, 0.0, bound) - state.ped
                 obs2, state2, _, term, trunc, info = env.step_with_pedestrian(
                     state, action, move, params)
@@ -138,15 +153,11 @@ class BatchRunner:
                     lambda a, b: jnp.where(live, a, b), new, old)
                 carry = (keep(state2, state), keep(obs2, obs), done | out_of_drive | ended,
                          outcome)
-                return carry, (obs2.features[:2], obs2.features[8:11], info["action"], live,
-                               move)
+                return carry, (obs2.features[:2], obs2.features[8:11], info["action"], live)
 
-            init = (state, obs, jnp.array(False), jnp.array(2, jnp.int32))
-            (_, _, _, outcome), ys = jax.lax.scan(body, init, jnp.arange(self.horizon))
-            return (*ys, outcome)
+            return jax.lax.scan(body, carry, t0 + jnp.arange(CHUNK))
 
-        return jax.vmap(one)(model_idx, param_idx, direction, use_rec, drive_idx, moves,
-                             caution)
+        return jax.vmap(one)(rows, carry, use_rec, moves, caution)
 
     def run(self, plans: list[TrialPlan | None], moves: np.ndarray, caution: np.ndarray
             ) -> list[dict | None]:
@@ -169,30 +180,49 @@ class BatchRunner:
                 param_idx[i] = self.human_params
             else:
                 model_idx[i] = param_idx[i] = self.index[plan.model]
-        out = self._fn(self.weights, self.shift, self.scale, self.params, self.drive_table,
-                       self.drive_lengths, model_idx, param_idx, direction, use_rec, drive_idx,
-                       moves.astype(np.float32), caution.astype(np.float32))
-        car, ped, actions, live, ped_moves, outcome = (np.asarray(a) for a in out)
+        rows = self._prepare(self.weights, self.params, self.drive_table, self.drive_lengths,
+                             model_idx, param_idx, direction, drive_idx)
+        *rows, carry = rows
+        moves, caution = moves.astype(np.float32), caution.astype(np.float32)
+        pieces = []
+        for t0 in range(0, self.horizon, CHUNK):  # stop early once every row has ended
+            carry, ys = self._chunk(tuple(rows), carry, np.int32(t0), use_rec, moves, caution,
+                                    self.shift, self.scale)
+            pieces.append(ys)
+            if bool(np.all(np.asarray(carry[2]))):
+                break
+        car, ped, actions, live = (np.concatenate([np.asarray(p[k]) for p in pieces], axis=1)
+                                   for k in range(4))
+        outcome = np.asarray(carry[3])
         results: list[dict | None] = []
         for i, plan in enumerate(plans):
             if plan is None:
                 results.append(None)
                 continue
             steps = int(live[i].sum())
-            start = [int(v) for v in CAR_START[direction[i]]]
-            car_list = [start] + [[int(x), int(y)] for x, y in car[i, :steps]]
-            ped_list = [[float(KEYBOARD_SPAWN[0]), float(KEYBOARD_SPAWN[1])]] + [
-                [float(p[0]), float(p[1])] if p[2] > 0 else None for p in ped[i, :steps]]
+            car_xy = np.concatenate([CAR_START[direction[i]][None], car[i, :steps]]).astype(int)
+            ped_xy = np.concatenate([np.asarray(KEYBOARD_SPAWN, np.float32)[None],
+                                     ped[i, :steps, :2]])
+            present = np.concatenate([[True], ped[i, :steps, 2] > 0])
+            ped_list = _numbers(ped_xy)
+            if not present.all():
+                ped_list = [p if ok else None for p, ok in zip(ped_list, present, strict=True)]
             code = int(outcome[i])
             results.append({
-                "car": car_list, "pedestrian": ped_list,
-                "actions": [int(a) for a in actions[i, :steps]],
-                "ped_moves": [[float(x), float(y)] for x, y in ped_moves[i, :steps]],
+                "car": car_xy.tolist(), "pedestrian": ped_list,
+                "actions": actions[i, :steps].tolist(),
                 "outcome": OUTCOME_CODES[code],
                 "end": ("goal", "collision", "timeout", "end_of_drive")[code],
                 "steps": steps,
             })
         return results
+
+
+def _numbers(a: np.ndarray) -> list:
+    """Nested lists of an array: ints where every value is whole (keyboard px), else floats."""
+    if np.all(a == np.round(a)):
+        return a.astype(np.int64).tolist()
+    return a.astype(np.float64).tolist()
 
 
 # ------------------------------------------------------------------------ calibration
@@ -313,14 +343,14 @@ def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = N
 
 def _finish_trial(rater, session: Session, store: storage.SessionStore, plan: TrialPlan,
                   tr: dict, clock: dict) -> None:
-    b = raters_mod.behaviour(tr["car"], tr["pedestrian"], tr["outcome"])
+    dist = raters_mod.min_distance_px(tr["car"], tr["pedestrian"])
+    b = raters_mod.behaviour(tr["car"], tr["pedestrian"], tr["outcome"], dist)
     answer = rater.rate(plan.trial, b, session.config.sliders == "snapped")
     ratings = session.record(answer["ratings"], plan)
     started = clock[rater.participant]
     ended = started + timedelta(seconds=tr["steps"] / FPS + answer["rt_safety_s"]
                                 + answer["rt_av_s"])
     clock[rater.participant] = ended + timedelta(seconds=2)
-    dist = raters_mod.min_distance_px(tr["car"], tr["pedestrian"])
     row = storage.trial_row(
         rater.participant, plan, ratings=ratings, rating_av=answer["rating_av"],
         rt_safety_s=answer["rt_safety_s"], rt_av_s=answer["rt_av_s"], outcome=tr["outcome"],

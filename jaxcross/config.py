@@ -23,9 +23,9 @@ class TrainConfig:
     """Independent fine-tuning seeds per variant in phase 2 (names get a "#sK" suffix, K ≥ 1)."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden layer widths of the Q-network MLP (the original: 64, 64)."""
-    base_iterations: int = 60_000
+    base_iterations: int = 100_000
     """Phase 1 iterations (each: every env steps once, then the gradient updates)."""
-    base_envs: int = 32
+    base_envs: int = 16
     """Parallel envs per model in phase 1."""
     base_batch: int = 256
     """Minibatch size in phase 1."""
@@ -41,7 +41,7 @@ class TrainConfig:
     """Gradient updates per iteration in phase 2."""
     buffer_size: int = 65_536
     """Replay capacity per model in phase 1 (phase 2 uses a quarter: fresh, smaller buffers)."""
-    gamma: float = 0.99
+    gamma: float = 0.995
     """Discount factor."""
     lr: float = 5e-4
     """Adam learning rate at the start of each phase (decays linearly to lr_end)."""
@@ -57,14 +57,14 @@ class TrainConfig:
     """Polyak rate of the target network (1.0 = hard copy)."""
     target_update_period: int = 1
     """Gradient updates between target-network updates."""
-    n_step: int = 3
+    n_step: int = 5
     """n-step returns for the TD target (1 = plain one-step DQN)."""
     base_max_hold: int = 100
     """Phase 1 exploration repeats each random action for a log-uniform 1..N steps (ε-z-greedy);
     1 = plain ε-greedy. Long straight drives find the fixed reward's sparse goal."""
     softmax_exploration: bool = False
     """The original's exploration: ε-uniform, else sample softmax(Q) over valid actions."""
-    epsilon_end: float = 0.01
+    epsilon_end: float = 0.005
     """Final ε of phase 1 (ε decays from 1.0 over the first 20% of it)."""
     finetune_epsilon: float = 0.05
     """ε of phase 2, decaying to epsilon_end over its first 20% (the original kept 0.05)."""
