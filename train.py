@@ -9,23 +9,16 @@ only: ``jaxcross.zoo.load``), ``metrics.jsonl``, ``evaluation.json`` and figures
 
 from __future__ import annotations
 
-import os
+import dataclasses
+import json
 import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
 
-# One XLA host device per core: the model axis is sharded across them, which uses both cores of
-# a small CPU far better than XLA's intra-op threads do for these small matrices.
-if "--xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-    cores = max(1, min(8, os.cpu_count() or 1))
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
-                               f" --xla_force_host_platform_device_count={cores}").strip()
+from jaxcross.config import TrainConfig, build_parser, config_from_args, use_all_cores
 
-import dataclasses  # noqa: E402
-import json  # noqa: E402
-import time  # noqa: E402
-from datetime import UTC, datetime  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-from jaxcross.config import TrainConfig, build_parser, config_from_args  # noqa: E402
+use_all_cores()  # before anything imports JAX
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -272,6 +272,8 @@ def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = N
     zoo = load(zoo_path)
     raters = raters_mod.make_raters(n, seed=seed, prefix=prefix)
     base = dict(config_kw or {})
+    if base.get("preset") is None:
+        base["preset"] = zoo_preset(zoo)
     probe = SessionConfig(**base, seed=0)
     check_zoo(zoo, probe)
     drives = list(default_human_drives() if drives is None else drives)
@@ -341,6 +343,12 @@ def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = N
     return summary
 
 
+def zoo_preset(zoo) -> str:
+    """The preset a zoo was trained in (its manifest's env.preset), else "paper"."""
+    preset = (zoo.manifest.get("env") or {}).get("preset")
+    return preset if preset in ("paper", "reference") else "paper"
+
+
 def _finish_trial(rater, session: Session, store: storage.SessionStore, plan: TrialPlan,
                   tr: dict, clock: dict) -> None:
     dist = raters_mod.min_distance_px(tr["car"], tr["pedestrian"])
@@ -396,7 +404,7 @@ def _summary(out: Path, raters, best, config: SessionConfig) -> dict:
 def _format_summary(s: dict) -> str:
     lines = [f"simulated {s['ran']} session(s) ({s['already_finished']} already finished) in "
              f"{s.get('total_s', 0):.1f} s (setup {s['setup_s']:.1f} s, trials "
-             f"{s['trials_s']:.1f} s)"]
+             f"{s['trials_s']:.1f} s, calibration {s.get('calibration_s', 0):.1f} s)"]
     if s.get("blocks_compared"):
         lines.append(
             f"Algorithm 1 vs the raters' hidden preferred θ* (mean L1 |θ − θ*|, first → last "
@@ -418,7 +426,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n", type=int, default=124, help="simulated participants (124)")
     parser.add_argument("--out", required=True, help="sessions folder (one folder each)")
     parser.add_argument("--seed", type=int, default=0, help="simulation seed (0)")
-    parser.add_argument("--preset", default="paper", choices=("paper", "reference"))
+    parser.add_argument("--preset", default=None, choices=("paper", "reference"),
+                        help="env preset (default: the one the zoo was trained in, else paper)")
     parser.add_argument("--blocks", type=int, default=5)
     parser.add_argument("--trials-per-block", type=int, default=10)
     parser.add_argument("--control-trial", type=int, default=7,
@@ -448,7 +457,7 @@ def main(args: argparse.Namespace) -> int:
                          control_kinds=tuple(k for k in args.controls.split(",") if k),
                          sliders="snapped" if args.snapped else "continuous",
                          preset=args.preset, max_steps=args.max_steps)
-        SessionConfig(**config_kw)
+        SessionConfig(**{**config_kw, "preset": args.preset or "paper"})
         drives = load(args.drives) if args.drives else None
         simulate(args.zoo, args.out, args.n, seed=args.seed, config_kw=config_kw,
                  drives=drives, durable=args.fsync, calibrate=not args.no_calibrate,

@@ -7,8 +7,19 @@ import argparse
 import ast
 import dataclasses
 import inspect
+import os
 from dataclasses import dataclass
 from pathlib import Path
+
+
+def use_all_cores(max_devices: int = 8) -> None:
+    """Give XLA one host device per core (call before JAX is imported). The trainer shards its
+    model axis across devices, which uses a small CPU's cores far better than XLA's intra-op
+    threads do for these small matrices. An explicit device count in XLA_FLAGS is kept."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "--xla_force_host_platform_device_count" not in flags:
+        cores = max(1, min(max_devices, os.cpu_count() or 1))
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ compared episode for episode.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from collections.abc import Sequence
@@ -99,12 +100,21 @@ def _summarise(acc) -> dict[str, float]:
         "goal_rate": float(goal.mean()),
         "collision_rate": float(a["collision"].mean()),
         "timeout_rate": float(a["timeout"].mean()),
-        "mean_return": float(np.mean(np.maximum(a["return"], -1e30))),
+        "mean_return": float(np.mean(a["return"])),  # −inf after a reference collision
+        "mean_return_no_collision": (float(np.mean(a["return"][~a["collision"]]))
+                                     if (~a["collision"]).any() else float("nan")),
         "steps_to_goal": float(a["steps"][goal].mean()) if goal.any() else float("nan"),
         "mean_speed": float((a["speed"] / steps).mean()),
         "mean_heading_change": float(a["turn"].sum() / max(1, a["turns"].sum())),
         "goal_rate_by_direction": [float(x) for x in goal.mean(axis=1)],
     }
+
+
+def _pad_rows(x, *, start: int, stop: int, size: int):
+    """Rows start:stop of x, padded to ``size`` rows by repeating the last (one compile for
+    every batch of models)."""
+    rows = x[start:stop]
+    return jnp.concatenate([rows] + [x[stop - 1:stop]] * (size - (stop - start)))
 
 
 def evaluate_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1000,
@@ -113,17 +123,14 @@ def evaluate_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 
     ``params``; returns one metrics dict per model. Models go through in batches to bound
     memory."""
     spawn, steps = _episode_tables(jax.random.key(seed), episodes, horizon)
-    fn = jax.jit(jax.vmap(lambda l, p: _rollout(l, shift, scale, p, spawn, steps, horizon)))
+    fn = jax.jit(jax.vmap(lambda ls, p: _rollout(ls, shift, scale, p, spawn, steps, horizon)))
     n = layers[0][0].shape[0]
     results = []
     for start in range(0, n, models_per_batch):
-        sl = slice(start, min(n, start + models_per_batch))
-        pad = models_per_batch - (sl.stop - sl.start)
-        take = lambda x: jnp.concatenate([x[sl]] + [x[sl.stop - 1:sl.stop]] * pad)  # noqa: E731
-        chunk_layers = [(take(w), take(b)) for w, b in layers]
-        chunk_params = jax.tree.map(take, params)
-        acc = fn(chunk_layers, chunk_params)
-        for i in range(sl.stop - sl.start):
+        stop = min(n, start + models_per_batch)
+        take = functools.partial(_pad_rows, start=start, stop=stop, size=models_per_batch)
+        acc = fn([(take(w), take(b)) for w, b in layers], jax.tree.map(take, params))
+        for i in range(stop - start):
             results.append(_summarise(jax.tree.map(lambda x, i=i: x[i], acc)))
     return results
 
@@ -143,15 +150,26 @@ def params_for_models(models: Sequence, preset: str) -> EnvParams:
 
 def evaluate_zoo(zoo, preset: str, *, episodes: int = 1000, seed: int = 0) -> dict[str, dict]:
     """Metrics per model name for a loaded ``jaxcross.zoo.Zoo``."""
-    names = [k for k in zoo.weights if k.endswith(".weight")]
-    count = len(names)
-    layers = [(jnp.asarray(zoo.weights[f"layer{i}.weight"]), jnp.asarray(zoo.weights[f"layer{i}.bias"]))
-              for i in range(count)]
+    count = sum(k.endswith(".weight") for k in zoo.weights)
+    layers = [(jnp.asarray(zoo.weights[f"layer{i}.weight"]),
+               jnp.asarray(zoo.weights[f"layer{i}.bias"])) for i in range(count)]
     shift = jnp.asarray(zoo.network.get("input_shift", np.zeros(14)), jnp.float32)
     scale = jnp.asarray(zoo.network.get("input_scale", np.ones(14)), jnp.float32)
     params = params_for_models(zoo.models, preset)
     results = evaluate_layers(layers, shift, scale, params, episodes=episodes, seed=seed)
     return {m.name: r for m, r in zip(zoo.models, results, strict=True)}
+
+
+def strict_json(value):
+    """Non-finite floats as the strings "inf", "-inf", "nan" (the zoo manifest's convention),
+    so the file is strict JSON."""
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [strict_json(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return str(value)
+    return value
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -180,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         out = {"zoo": str(args.zoo), "preset": args.preset, "episodes_per_direction": args.episodes,
                "seed": args.seed, "models": results}
-        args.json.write_text(json.dumps(out, indent=1, allow_nan=True))
+        args.json.write_text(json.dumps(strict_json(out), indent=1))
     return 0
 
 

@@ -14,7 +14,7 @@ import jax
 import numpy as np
 
 from jaxcross import dqn, runner, trainer, zoo
-from jaxcross.evaluate import evaluate_layers
+from jaxcross.evaluate import evaluate_layers, strict_json
 from jaxcross.presets import make_params, theta_to_exponent, variant_grid
 from jaxcross.types import stack_params
 
@@ -174,7 +174,7 @@ def _env_summary(preset: str) -> dict:
 
 def _write_json(path: Path, data) -> None:
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1, default=str))
+    tmp.write_text(json.dumps(strict_json(data), indent=1))
     os.replace(tmp, path)
 
 

@@ -247,7 +247,8 @@ def sample_batch(key: jax.Array, buffer: Buffer, iteration, cfg: LearnerConfig) 
     written = jnp.minimum(iteration + 1, rows)
     oldest = jnp.where(iteration + 1 > rows, (iteration + 1) % rows, 0)
     k_row, k_env = jax.random.split(key)
-    starts = jax.random.randint(k_row, (cfg.batch_size,), 0, jnp.maximum(written - cfg.n_step + 1, 1))
+    starts = jax.random.randint(k_row, (cfg.batch_size,), 0,
+                                jnp.maximum(written - cfg.n_step + 1, 1))
     env = jax.random.randint(k_env, (cfg.batch_size,), 0, e)
     first = ((oldest + starts) % rows) * e + env
     reward = jnp.zeros(cfg.batch_size, jnp.float32)

@@ -1,0 +1,125 @@
+"""Trainer throughput on this machine; prints JSON.
+
+For each phase of the default ``python train.py`` (phase 1: base + fixed; phase 2: 125
+variants): compile time, env steps/s and gradient updates/s of the real jitted chunk function;
+then the update step alone (vmapped over the phase's models) in GFLOP/s — FLOPs counted by XLA's
+cost analysis of the compiled update — against a batched matmul of the network's shapes
+(``[models, batch, width] @ [models, width, width]``) measured in the same run; peak RSS.
+
+    python benchmarks/train_throughput.py [--chunks 4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import time
+
+from jaxcross.config import TrainConfig, use_all_cores
+
+use_all_cores()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from jaxcross import dqn, pipeline, trainer  # noqa: E402
+
+
+def _time(fn, *args, repeats: int = 3) -> float:
+    jax.block_until_ready(fn(*args))
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def phase_throughput(cfg: TrainConfig, phase: str, chunks: int) -> dict:
+    base, variants = pipeline.phase_models(cfg)
+    specs = pipeline._padded(base if phase == "base" else variants)
+    lc = pipeline.learner_config(cfg, phase)
+    mesh = trainer.model_mesh()
+    params = trainer.shard_models(pipeline._params(specs, cfg.preset), mesh)
+    models = trainer.shard_models(
+        trainer.init_models(pipeline._keys(cfg.seed, 1, specs), params, lc), mesh)
+    chunk = trainer.make_chunk(lc, mesh)
+    t = time.perf_counter()
+    compiled = chunk.lower(models, params).compile()
+    compile_s = time.perf_counter() - t
+    models = compiled(models, params)  # warm-up (and fills the replay buffers)
+    jax.block_until_ready(models)
+    t = time.perf_counter()
+    for _ in range(chunks):
+        models = compiled(models, params)
+    jax.block_until_ready(models)
+    seconds = time.perf_counter() - t
+    iterations = chunks * lc.chunk_iterations
+    n = len(specs)
+    return {
+        "models": n,
+        "compile_s": round(compile_s, 2),
+        "env_steps_per_s": round(n * lc.envs_per_model * iterations / seconds),
+        "updates_per_s": round(n * lc.updates_per_iteration * iterations / seconds),
+        "seconds_per_iteration": seconds / iterations,
+        **update_flops(lc, models, n),
+    }
+
+
+def update_flops(lc: trainer.LearnerConfig, models, n: int) -> dict:
+    """GFLOP/s of the update step alone, against a batched matmul of the same shapes."""
+    apply = dqn.QNetwork(tuple(lc.hidden)).apply
+    tx = trainer.make_optimizer(lc)
+    key = jax.random.key(0)
+    obs = jax.random.uniform(key, (n, lc.batch_size, 14)) * 400.0
+    batch = dqn.Batch(obs, jnp.zeros((n, lc.batch_size), jnp.int32),
+                      jnp.zeros((n, lc.batch_size)), obs, jnp.zeros((n, lc.batch_size), bool))
+
+    def update(online, target, opt_state, b):
+        grads, _ = jax.grad(dqn.dqn_loss, has_aux=True)(online, target, apply, b, lc.gamma,
+                                                        lc.double_dqn)
+        delta, opt_state = tx.update(grads, opt_state, online)
+        return jax.tree.map(lambda p, d: p + d, online, delta), opt_state
+
+    vupdate = jax.jit(jax.vmap(update))
+    args = (models.online, models.target, models.opt_state, batch)
+    compiled = vupdate.lower(*args).compile()
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    flops = float(cost.get("flops", 0.0))
+    update_s = _time(compiled, *args)
+
+    width = max(lc.hidden)
+    a = jax.random.normal(key, (n, lc.batch_size, width))
+    w = jax.random.normal(key, (n, width, width))
+    matmul = jax.jit(lambda a, w: jnp.einsum("mbi,mio->mbo", a, w))
+    matmul_s = _time(matmul, a, w)
+    matmul_gflops = 2 * n * lc.batch_size * width * width / matmul_s / 1e9
+    update_gflops = flops / update_s / 1e9
+    return {
+        "update_flops": flops,
+        "update_gflops_per_s": round(update_gflops, 2),
+        "matmul_gflops_per_s": round(matmul_gflops, 2),
+        "update_vs_matmul": round(update_gflops / matmul_gflops, 3),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--chunks", type=int, default=4, help="timed chunks per phase")
+    args = parser.parse_args()
+    cfg = TrainConfig()
+    out = {"devices": len(jax.devices()), "platform": jax.devices()[0].platform}
+    for phase in ("base", "finetune"):
+        out[phase] = phase_throughput(cfg, phase, args.chunks)
+    out["peak_rss_gib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 2)
+    lc_base, lc_ft = (pipeline.learner_config(cfg, p) for p in ("base", "finetune"))
+    out["estimated_training_s"] = round(
+        out["base"]["seconds_per_iteration"] * lc_base.iterations
+        + out["finetune"]["seconds_per_iteration"] * lc_ft.iterations, 1)
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,163 @@
+"""Simulated participants end to end: the batched episodes equal the live loop's, the files are
+the analysis's contract, resume is exact, the CLI refuses bad zoos in one line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiment.__main__ import main as experiment_main
+from experiment.analysis import load_sessions
+from experiment.drives import default_human_drives
+from experiment.raters import Behaviour, make_raters, min_distance_px
+from experiment.session import SessionConfig, TrialPlan, env_params
+from experiment.simulate import BatchRunner, simulate
+from jaxcross import zoo as zoo_mod
+from jaxcross.presets import variant_grid
+
+SMALL = dict(blocks=2, trials_per_block=5, control_trial=3, max_steps=120)
+
+
+def build_zoo(run_dir: Path, seed: int = 0, drop: str | None = None) -> Path:
+    """A tiny random zoo (14→8→25) with all 126 names: fixed + the 125 θ variants."""
+    rng = np.random.default_rng(seed)
+    models = [{"name": "fixed", "reward": "fixed", "theta": None, "exponents": None}]
+    for v in variant_grid():
+        models.append({"name": zoo_mod.theta_name(v.theta), "reward": "shaped",
+                       "theta": dict(zip(("speed", "position", "steering"), v.theta,
+                                         strict=True)),
+                       "exponents": dict(zip(("speed", "position", "steering"), v.exponents,
+                                             strict=True))})
+    models = [m for m in models if m["name"] != drop]
+    n = len(models)
+    layers = [14, 8, 25]
+    weights = {}
+    for k, (a, b) in enumerate(zip(layers[:-1], layers[1:], strict=True)):
+        weights[f"layer{k}.weight"] = rng.normal(0, 0.3, (n, b, a)).astype(np.float32)
+        weights[f"layer{k}.bias"] = rng.normal(0, 0.3, (n, b)).astype(np.float32)
+    network = {"type": "mlp-relu", "layers": layers, "activation": "relu",
+               "input_shift": [300.0] * 14, "input_scale": [1 / 300] * 14}
+    zoo_mod.save(run_dir, weights, models, network=network, env={"preset": "paper"})
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def tiny_zoo(tmp_path_factory) -> Path:
+    return build_zoo(tmp_path_factory.mktemp("zoo"))
+
+
+def test_batched_episodes_equal_the_live_loop(tiny_zoo):
+    from experiment import live
+
+    zoo = zoo_mod.load(tiny_zoo)
+    drives = default_human_drives()
+    runner = BatchRunner(zoo, "paper", None, drives)
+    walkers = make_raters(5, seed=3)
+    plans = [
+        TrialPlan(1, 1, 1, "adaptive", "1.0_1.0_1.0", (0, 0, 0), "left_to_right", "red"),
+        TrialPlan(1, 2, 2, "adaptive", "3.0_0.5_1.0", (2, -1, 0), "right_to_left", "blue"),
+        TrialPlan(1, 3, 3, "fixed", "fixed", None, "right_to_left", "red"),
+        TrialPlan(1, 4, 4, "human", "human:H_l/traj_0", None, "right_to_left", "red",
+                  drive="H_l/traj_0"),
+        TrialPlan(1, 5, 5, "human", "human:H_r/traj_2", None, "left_to_right", "red",
+                  drive="H_r/traj_2"),
+    ]
+    moves = np.stack([w.walk(1, runner.horizon) for w in walkers])
+    got = runner.run(plans, moves, np.zeros(5))
+    config = SessionConfig()
+    for plan, out, m in zip(plans, got, moves, strict=True):
+        if plan.trial_type == "human":
+            policy = live.RecordedDriver(next(d for d in drives if d.name == plan.drive).actions)
+        else:
+            policy = live.ModelDriver(zoo.model(plan.model))
+        ep = live.LiveEpisode(env_params(config, plan), policy, ped_control=[tuple(x) for x in m],
+                              direction=plan.direction)
+        while not ep.done:
+            ep.tick()
+        tr = ep.trajectory
+        assert out["steps"] == tr.steps and out["actions"] == tr.actions
+        assert out["car"] == [list(c) for c in tr.car]
+        assert out["pedestrian"] == [None if p is None else list(p) for p in tr.ped]
+        assert out["end"] == tr.outcome
+
+
+def test_simulated_sessions_are_valid_analysis_input_and_follow_algorithm_1(tiny_zoo, tmp_path):
+    out = tmp_path / "sessions"
+    summary = simulate(tiny_zoo, out, 3, seed=5, config_kw=SMALL, log=lambda s: None)
+    assert summary["ran"] == 3 and summary["blocks_compared"] == 6
+    ds, problems = load_sessions(out)
+    assert problems == [] and len(ds) == 3 * 10
+    assert ds.participants == ("SIM001", "SIM002", "SIM003")
+    for pid in ds.participants:
+        folder = out / pid
+        meta = json.loads((folder / "session.json").read_text())
+        assert meta["finished"] and meta["simulated"] and meta["config"]["max_steps"] == 120
+        rows = [i for i in range(len(ds)) if ds["participant"][i] == pid]
+        theta = (0, 0, 0)
+        for i in rows:
+            if ds["trial_in_block"][i] == 1:
+                theta = (0, 0, 0)
+            if ds["trial_type"][i] == "adaptive":
+                assert tuple(int(ds[f"theta_{a}"][i]) for a in ("speed", "position",
+                                                               "steering")) == theta
+                theta = tuple(int(np.sign(r) * (2 if abs(r) >= 1.8 else 1 if abs(r) >= 0.6
+                                                else 0))
+                              for r in (ds[f"rating_{a}"][i] for a in ("speed", "position",
+                                                                        "steering")))
+            else:
+                assert ds["trial_in_block"][i] == 3
+        tr = json.loads((folder / "trajectories" / "trial_01.json").read_text())
+        assert set(tr) >= {"car", "pedestrian", "actions"}
+        assert len(tr["car"]) == len(tr["actions"]) + 1 == int(ds["steps"][rows[0]]) + 1
+        assert abs(min_distance_px(tr["car"], tr["pedestrian"]) - ds["min_distance_px"][rows[0]]
+                   ) < 0.01
+    hidden = json.loads((out / "_simulated_raters.json").read_text())
+    assert len(hidden["raters"]) == 3 and len(hidden["raters"][0]["preferred_theta"]) == 3
+
+
+def test_rerun_resumes_partial_sessions_exactly_and_skips_finished(tiny_zoo, tmp_path):
+    quiet = dict(config_kw=SMALL, log=lambda s: None, calibrate=False)
+    simulate(tiny_zoo, tmp_path / "a", 2, seed=9, **quiet)
+    simulate(tiny_zoo, tmp_path / "b", 2, seed=9, **quiet)
+    # cut SIM002 of b back to 4 trials, unfinished, with a torn fifth line
+    folder = tmp_path / "b" / "SIM002"
+    lines = (folder / "trials.csv").read_bytes().split(b"\n")
+    (folder / "trials.csv").write_bytes(b"\n".join(lines[:5]) + b"\n" + lines[5][:17])
+    meta = json.loads((folder / "session.json").read_text())
+    (folder / "session.json").write_text(json.dumps({**meta, "finished": False}))
+    summary = simulate(tiny_zoo, tmp_path / "b", 2, seed=9, **quiet)
+    assert summary["already_finished"] == 1 and summary["ran"] == 1
+
+    def strip(path):
+        return [line.split(",")[:19] for line in path.read_text().splitlines()]  # no times
+
+    for pid in ("SIM001", "SIM002"):
+        assert strip(tmp_path / "a" / pid / "trials.csv") == \
+            strip(tmp_path / "b" / pid / "trials.csv")
+
+
+def test_rater_prefers_its_own_behaviour():
+    r = make_raters(1, seed=0)[0]
+    p = r.preference
+    good = Behaviour(p.speed, 0.0, p.clearance + 50, False, 0.0)
+    bad = Behaviour(0.3, 1.2, 0.0, True, 0.6)
+    assert p.expected(good).min() > p.expected(bad).max()
+    a = r.rate(4, good, snapped=True)
+    assert all(float(x).is_integer() and -3 <= x <= 3 for x in a["ratings"])
+    assert 1 <= a["rating_av"] <= 5 and a["rt_safety_s"] > 0 and a["rt_av_s"] > 0
+    assert r.rate(4, good, snapped=False) == r.rate(4, good, snapped=False)  # seeded
+
+
+def test_cli_refuses_a_zoo_lacking_a_variant_and_a_missing_zoo(tmp_path, capsys):
+    build_zoo(tmp_path / "holey", drop="2.0_0.5_1.0")
+    code = experiment_main(["simulate", "--zoo", str(tmp_path / "holey"), "--n", "1",
+                            "--out", str(tmp_path / "s")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "2.0_0.5_1.0" in err and len(err.splitlines()) == 1
+    code = experiment_main(["simulate", "--zoo", str(tmp_path / "nope"), "--n", "1",
+                            "--out", str(tmp_path / "s")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.startswith("error:") and len(err.splitlines()) == 1
