@@ -52,8 +52,10 @@ def rect_gaps(car, ped) -> np.ndarray:
     """Euclidean gaps between 60×30 car rects and 16×25 pedestrian rects at these top-lefts
     ((N, 2) arrays; 0 where they touch or overlap)."""
     car, ped = np.asarray(car, float).reshape(-1, 2), np.asarray(ped, float).reshape(-1, 2)
-    dx = np.maximum(0.0, np.maximum(ped[:, 0] - (car[:, 0] + CAR_W), car[:, 0] - (ped[:, 0] + PED_W)))
-    dy = np.maximum(0.0, np.maximum(ped[:, 1] - (car[:, 1] + CAR_H), car[:, 1] - (ped[:, 1] + PED_H)))
+    dx = np.maximum(0.0, np.maximum(ped[:, 0] - (car[:, 0] + CAR_W),
+                                    car[:, 0] - (ped[:, 0] + PED_W)))
+    dy = np.maximum(0.0, np.maximum(ped[:, 1] - (car[:, 1] + CAR_H),
+                                    car[:, 1] - (ped[:, 1] + PED_H)))
     return np.hypot(dx, dy)
 
 

@@ -51,15 +51,18 @@ class TrainConfig:
     finetune_updates: int = 1
     """Gradient updates per iteration in phase 2."""
     buffer_size: int = 65_536
-    """Replay capacity per model in phase 1 (phase 2 uses a quarter: fresh, smaller buffers)."""
+    """Replay capacity per model (each phase starts with fresh, empty buffers)."""
     gamma: float = 0.995
     """Discount factor."""
     lr: float = 5e-4
     """Adam learning rate at the start of each phase (decays linearly to lr_end)."""
     lr_end: float = 5e-5
     """Learning rate at the end of each phase."""
-    finetune_lr: float = 2e-4
-    """Starting learning rate of phase 2."""
+    finetune_lr: float = 5e-5
+    """Starting learning rate of phase 2. Low: a fresh Adam moves every weight by about the
+    learning rate per step whatever the gradient, which at phase-1 rates wrecks a tuned net."""
+    finetune_lr_end: float = 1e-5
+    """Learning rate at the end of phase 2."""
     max_grad_norm: float = 10.0
     """Global gradient-norm clip."""
     double_dqn: bool = True
@@ -73,6 +76,9 @@ class TrainConfig:
     base_max_hold: int = 100
     """Phase 1 exploration repeats each random action for a log-uniform 1..N steps (ε-z-greedy);
     1 = plain ε-greedy. Long straight drives find the fixed reward's sparse goal."""
+    finetune_max_hold: int = 100
+    """The same for phase 2: risky exploratory drives keep collisions in the fresh buffers, so
+    fine-tuning does not forget why the base model avoids the pedestrian."""
     softmax_exploration: bool = False
     """The original's exploration: ε-uniform, else sample softmax(Q) over valid actions."""
     epsilon_end: float = 0.005
@@ -81,6 +87,11 @@ class TrainConfig:
     """ε of phase 2, decaying to epsilon_end over its first 20% (the original kept 0.05)."""
     reward_scale: float = 0.01
     """Rewards are multiplied by this for learning (the optimal policy is unchanged)."""
+    select_episodes: int = 64
+    """Held-out greedy episodes per direction used to keep each model's best weights during
+    training (0 keeps the final weights)."""
+    selections: int = 8
+    """Best-weights selections per phase, evenly spaced (plus one on the starting weights)."""
     eval_episodes: int = 1000
     """Greedy evaluation episodes per direction per model."""
     chunk_iterations: int = 500
@@ -101,7 +112,8 @@ class TrainConfig:
     def quick(cls, **overrides) -> TrainConfig:
         """A smoke-test budget: the whole pipeline in about a minute."""
         small = dict(base_iterations=3_000, finetune_iterations=500, finetune_envs=8,
-                     buffer_size=8_192, eval_episodes=50, chunk_iterations=250)
+                     buffer_size=8_192, eval_episodes=50, chunk_iterations=250,
+                     select_episodes=8, selections=2)
         return cls(**{**small, **overrides})
 
 

@@ -117,22 +117,47 @@ def _pad_rows(x, *, start: int, stop: int, size: int):
     return jnp.concatenate([rows] + [x[stop - 1:stop]] * (size - (stop - start)))
 
 
+@functools.partial(jax.jit, static_argnames="horizon")
+def _evaluate_batch(layers, shift, scale, params, spawn, steps, horizon: int):
+    """One compiled program per (batch shapes, horizon): reused by every call."""
+    rollout = lambda ls, p: _rollout(ls, shift, scale, p, spawn, steps, horizon)  # noqa: E731
+    return jax.vmap(rollout)(layers, params)
+
+
 def evaluate_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1000,
                     seed: int = 0, horizon: int = 641, models_per_batch: int = 16):
     """Evaluate stacked models (every array with a leading model axis) greedily in stacked
-    ``params``; returns one metrics dict per model. Models go through in batches to bound
-    memory."""
+    ``params``; returns one metrics dict per model. Models go through in batches (rounded to a
+    multiple of the device count, the model axis sharded across devices) to bound memory."""
+    from jaxcross.trainer import model_mesh, shard_models
+
+    mesh = model_mesh()
+    devices = mesh.devices.size
+    size = -(-models_per_batch // devices) * devices
     spawn, steps = _episode_tables(jax.random.key(seed), episodes, horizon)
-    fn = jax.jit(jax.vmap(lambda ls, p: _rollout(ls, shift, scale, p, spawn, steps, horizon)))
     n = layers[0][0].shape[0]
     results = []
-    for start in range(0, n, models_per_batch):
-        stop = min(n, start + models_per_batch)
-        take = functools.partial(_pad_rows, start=start, stop=stop, size=models_per_batch)
-        acc = fn([(take(w), take(b)) for w, b in layers], jax.tree.map(take, params))
+    for start in range(0, n, size):
+        stop = min(n, start + size)
+        take = functools.partial(_pad_rows, start=start, stop=stop, size=size)
+        batch_layers = shard_models([(take(w), take(b)) for w, b in layers], mesh)
+        batch_params = shard_models(jax.tree.map(take, params), mesh)
+        acc = jax.device_get(_evaluate_batch(batch_layers, shift, scale, batch_params, spawn,
+                                             steps, horizon))
         for i in range(stop - start):
             results.append(_summarise(jax.tree.map(lambda x, i=i: x[i], acc)))
     return results
+
+
+def selection_score(metrics: dict) -> float:
+    """A model's greedy quality under its own reward, for keeping the best weights: the mean
+    return, or — where a reference collision made it −∞ — the collision-free mean return minus
+    a penalty that outweighs any return."""
+    if np.isfinite(metrics["mean_return"]):
+        return metrics["mean_return"]
+    safe = metrics["mean_return_no_collision"]
+    safe = 0.0 if not np.isfinite(safe) else safe
+    return safe - (abs(safe) + 1e4) * 10.0 * metrics["collision_rate"]
 
 
 def params_for_models(models: Sequence, preset: str) -> EnvParams:

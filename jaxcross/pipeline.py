@@ -14,7 +14,7 @@ import jax
 import numpy as np
 
 from jaxcross import dqn, runner, trainer, zoo
-from jaxcross.evaluate import evaluate_layers, strict_json
+from jaxcross.evaluate import evaluate_layers, selection_score, strict_json
 from jaxcross.presets import make_params, theta_to_exponent, variant_grid
 from jaxcross.types import stack_params
 
@@ -42,7 +42,7 @@ def phase_models(cfg) -> tuple[list[ModelSpec], list[ModelSpec]]:
 
 
 def learner_config(cfg, phase: str) -> trainer.LearnerConfig:
-    common = dict(hidden=tuple(cfg.hidden), gamma=cfg.gamma, lr_end=cfg.lr_end,
+    common = dict(hidden=tuple(cfg.hidden), gamma=cfg.gamma,
                   max_grad_norm=cfg.max_grad_norm, double_dqn=cfg.double_dqn, tau=cfg.tau,
                   target_update_period=cfg.target_update_period,
                   softmax_exploration=cfg.softmax_exploration, reward_scale=cfg.reward_scale,
@@ -54,14 +54,16 @@ def learner_config(cfg, phase: str) -> trainer.LearnerConfig:
         return trainer.LearnerConfig(
             **common, envs_per_model=cfg.base_envs, batch_size=cfg.base_batch,
             updates_per_iteration=cfg.base_updates, buffer_size=cfg.buffer_size, lr=cfg.lr,
+            lr_end=cfg.lr_end,
             epsilon_start=1.0, epsilon_end=cfg.epsilon_end, iterations=cfg.base_iterations,
             max_hold=cfg.base_max_hold,
             learning_starts=4 * cfg.base_batch)
     return trainer.LearnerConfig(
         **common, envs_per_model=cfg.finetune_envs, batch_size=cfg.finetune_batch,
-        updates_per_iteration=cfg.finetune_updates, buffer_size=max(1024, cfg.buffer_size // 4),
-        lr=cfg.finetune_lr, epsilon_start=cfg.finetune_epsilon, epsilon_end=cfg.epsilon_end,
-        iterations=cfg.finetune_iterations, learning_starts=4 * cfg.finetune_batch)
+        updates_per_iteration=cfg.finetune_updates, buffer_size=cfg.buffer_size,
+        max_hold=cfg.finetune_max_hold, lr=cfg.finetune_lr, lr_end=cfg.finetune_lr_end,
+        epsilon_start=cfg.finetune_epsilon, epsilon_end=cfg.epsilon_end,
+        iterations=cfg.finetune_iterations, learning_starts=8 * cfg.finetune_batch)
 
 
 def _padded(specs: list[ModelSpec]) -> list[ModelSpec]:
@@ -86,6 +88,25 @@ def _keys(seed: int, phase: int, specs: list[ModelSpec]) -> jax.Array:
     return jax.numpy.stack([one(s) for s in specs])
 
 
+def _selector(cfg, params):
+    """Scores stacked online weights by greedy play on held-out episodes (a seed the final
+    evaluation does not use), under each model's own reward; None when switched off."""
+    if cfg.select_episodes <= 0:
+        return None
+
+    def score(online) -> np.ndarray:
+        weights = to_zoo_layers(jax.device_get(online))
+        layers = [(jax.numpy.asarray(weights[f"layer{i}.weight"]),
+                   jax.numpy.asarray(weights[f"layer{i}.bias"])) for i in range(len(weights) // 2)]
+        metrics = evaluate_layers(layers, jax.numpy.asarray(dqn.INPUT_SHIFT),
+                                  jax.numpy.asarray(dqn.INPUT_SCALE), params,
+                                  episodes=cfg.select_episodes, seed=cfg.seed + 2,
+                                  models_per_batch=len(layers[0][0]))
+        return np.array([selection_score(m) for m in metrics])
+
+    return score
+
+
 def to_zoo_layers(online) -> dict[str, np.ndarray]:
     """Stacked flax Dense params → zoo tensors in PyTorch layout (weight [M, out, in])."""
     dense = online["params"]
@@ -101,17 +122,18 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     """Run both phases, evaluate, export; returns summary lines."""
     base_specs, variant_specs = phase_models(cfg)
     common = dict(run_dir=run_dir, checkpoint_every_s=cfg.checkpoint_every_s, resume=resume,
-                  progress=progress)
+                  progress=progress, selections=cfg.selections)
 
     # Phase 1: base shaped + fixed, from scratch.
     base_cfg = learner_config(cfg, "base")
     specs = _padded(base_specs)
     params = _params(specs, cfg.preset)
     models = trainer.init_models(_keys(cfg.seed, 1, specs), params, base_cfg)
-    models = runner.run_phase("base", models, params, base_cfg,
-                              model_names=[s.name for s in base_specs], **common)
-    base_online = jax.tree.map(lambda x: np.asarray(x[0]), models.online)
-    fixed_online = jax.tree.map(lambda x: np.asarray(x[1]), models.online)
+    _, kept = runner.run_phase("base", models, params, base_cfg,
+                               model_names=[s.name for s in base_specs],
+                               select=_selector(cfg, params), **common)
+    base_online = jax.tree.map(lambda x: np.asarray(x[0]), kept)
+    fixed_online = jax.tree.map(lambda x: np.asarray(x[1]), kept)
     del models
 
     # Phase 2: every variant fine-tuned from the base weights with a fresh buffer.
@@ -120,9 +142,10 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     params = _params(specs, cfg.preset)
     start = jax.tree.map(lambda x: np.broadcast_to(x, (len(specs), *x.shape)), base_online)
     models = trainer.init_models(_keys(cfg.seed, 2, specs), params, ft_cfg, start)
-    models = runner.run_phase("finetune", models, params, ft_cfg,
-                              model_names=[s.name for s in variant_specs], **common)
-    variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), models.online)
+    _, kept = runner.run_phase("finetune", models, params, ft_cfg,
+                               model_names=[s.name for s in variant_specs],
+                               select=_selector(cfg, params), **common)
+    variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), kept)
     del models
 
     # Export: fixed first, then the variants (the published zoo's order).

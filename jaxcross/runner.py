@@ -79,23 +79,38 @@ def run_phase(
     resume: bool,
     progress: bool = True,
     on_chunk: Callable[[int], None] | None = None,
+    select: Callable[[object], np.ndarray] | None = None,
+    selections: int = 8,
 ):
-    """Train stacked ``models`` for ``cfg.iterations``; returns the trained models.
+    """Train stacked ``models`` for ``cfg.iterations``; returns the trained models and, per
+    model, the weights to keep.
 
     Metrics rows go to ``run_dir/metrics.jsonl``; the checkpoint to
     ``run_dir/checkpoints/{name}.safetensors``. With ``resume`` the phase restarts from its
     checkpoint (and rows written after it are dropped, so the log has no duplicates).
+
+    With ``select`` (stacked online weights → one score per model, higher is better), the
+    weights are scored at the start and ``selections`` times evenly spaced, and each
+    model keeps its best-scoring weights (DQN's greedy quality wanders from update to update;
+    this is the usual best-model selection on held-out episodes). Without it the final weights
+    are kept.
     """
     mesh = trainer.model_mesh()
     chunks = max(1, cfg.iterations // cfg.chunk_iterations)
+    select_every = max(1, chunks // max(1, selections))
     ckpt = run_dir / "checkpoints" / f"{name}.safetensors"
     ckpt.parent.mkdir(parents=True, exist_ok=True)
     metrics_path = run_dir / "metrics.jsonl"
     start = 0
+    carry = {"models": models, "best_online": jax.device_get(models.online),
+             "best_score": np.full(models.iteration.shape[0], -np.inf, np.float32)}
     if resume and ckpt.exists():
-        models, meta = load_checkpoint(ckpt, models)
+        carry, meta = load_checkpoint(ckpt, carry)
         start = meta["chunk"]
         _truncate_metrics(metrics_path, name, start)
+    elif select is not None:
+        carry = _keep_best(carry, carry["models"].online, select)
+    models = carry["models"]
     models = trainer.shard_models(models, mesh)
     params = trainer.shard_models(params, mesh)
     chunk_fn = trainer.make_chunk(cfg, mesh)
@@ -115,14 +130,29 @@ def run_phase(
             log.flush()
             bar.set_postfix(_live_metrics(report, len(model_names)))
             bar.update(1)
+            if select is not None and ((c + 1) % select_every == 0 or c + 1 == chunks):
+                carry = _keep_best(carry, models.online, select)
+            carry["models"] = models
             if on_chunk is not None:
                 on_chunk(c + 1)
             if time.monotonic() - last_save >= checkpoint_every_s or c + 1 == chunks:
                 os.fsync(log.fileno())
-                save_checkpoint(ckpt, models, {"phase": name, "chunk": c + 1})
+                save_checkpoint(ckpt, carry, {"phase": name, "chunk": c + 1})
                 last_save = time.monotonic()
     bar.close()
-    return models
+    kept = carry["best_online"] if select is not None else models.online
+    return models, kept
+
+
+def _keep_best(carry: dict, online, select) -> dict:
+    """Per model, keep ``online`` where it scores above the best so far."""
+    score = np.asarray(select(online), np.float32)
+    old_score = np.asarray(carry["best_score"])
+    better = score > old_score
+    pick = lambda new, old: np.where(  # noqa: E731
+        better.reshape(-1, *([1] * (np.ndim(new) - 1))), np.asarray(new), np.asarray(old))
+    best = jax.tree.map(pick, jax.device_get(online), carry["best_online"])
+    return {**carry, "best_online": best, "best_score": np.maximum(score, old_score)}
 
 
 def _live_metrics(report: dict, n: int) -> dict[str, str]:

@@ -161,3 +161,77 @@ def test_cli_refuses_a_zoo_lacking_a_variant_and_a_missing_zoo(tmp_path, capsys)
                             "--out", str(tmp_path / "s")])
     err = capsys.readouterr().err.strip()
     assert code == 2 and err.startswith("error:") and len(err.splitlines()) == 1
+
+
+def test_sigkill_at_random_moments_then_restart_keeps_every_trial_once(tiny_zoo, tmp_path):
+    """A single-participant session process killed with SIGKILL (at random moments, and once
+    for certain in the middle of writing a CSV row), restarted until finished: every completed
+    trial is intact, none is duplicated, and the result equals an uninterrupted run's."""
+    import os
+    import random
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    kw = ["--blocks", "2", "--trials-per-block", "5", "--control-trial", "3",
+          "--max-steps", "60", "--no-calibrate", "--fsync", "--seed", "13"]
+    cmd = [sys.executable, "-m", "experiment", "simulate", "--zoo", str(tiny_zoo), "--n", "1",
+           "--out", str(tmp_path / "killed"), *kw]
+    env = {**os.environ, "JAXCROSS_TORN_WRITE_PAUSE_S": "0.15", "JAX_PLATFORMS": "cpu"}
+    csv_path = tmp_path / "killed" / "SIM001" / "trials.csv"
+    meta_path = tmp_path / "killed" / "SIM001" / "session.json"
+    rng = random.Random(1)
+    torn_seen, kills = 0, 0
+
+    def rows() -> int:
+        return max(0, csv_path.read_bytes().count(b"\n") - 1) if csv_path.exists() else 0
+
+    schedule = ("random", "mid-row", "random", "startup")
+    for attempt in range(len(schedule) + 3):
+        proc = subprocess.Popen(cmd, env=env, cwd=Path(__file__).resolve().parents[1],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        mode = schedule[attempt] if attempt < len(schedule) else "finish"
+        if mode == "startup":
+            time.sleep(rng.uniform(0.0, 1.5))
+        elif mode != "finish":
+            target = rows() + (rng.randint(1, 3) if mode == "random" else 0)
+            deadline = time.monotonic() + 60
+            while proc.poll() is None and time.monotonic() < deadline:
+                data = csv_path.read_bytes() if csv_path.exists() else b""
+                done = max(0, data.count(b"\n") - 1)
+                if mode == "mid-row" and done >= target and not data.endswith(b"\n"):
+                    break  # a row is half written right now
+                if mode == "random" and done >= target:
+                    time.sleep(rng.uniform(0.0, 0.3))
+                    break
+                time.sleep(0.003)
+        if mode != "finish" and proc.poll() is None:
+            proc.send_signal(signal.SIGKILL)
+            kills += 1
+            proc.wait()
+            torn_seen += csv_path.exists() and not csv_path.read_bytes().endswith(b"\n")
+            continue
+        proc.wait(timeout=120)
+        assert proc.returncode == 0, proc.stderr.read().decode()[-2000:]
+        if json.loads(meta_path.read_text()).get("finished"):
+            break
+    assert kills >= 3 and torn_seen >= 1, (kills, torn_seen)
+    assert json.loads(meta_path.read_text())["finished"]
+
+    simulate(tiny_zoo, tmp_path / "clean", 1, seed=13, log=lambda s: None, calibrate=False,
+             config_kw=dict(blocks=2, trials_per_block=5, control_trial=3, max_steps=60))
+    ds, problems = load_sessions(tmp_path / "killed")
+    assert problems == [] and list(ds["trial"]) == list(range(1, 11))
+
+    def strip(path):
+        return [line.split(",")[:19] for line in path.read_text().splitlines()]
+
+    assert strip(csv_path) == strip(tmp_path / "clean" / "SIM001" / "trials.csv")
+    for t in range(1, 11):
+        a = json.loads((csv_path.parent / "trajectories" / f"trial_{t:02d}.json").read_text())
+        b = json.loads((tmp_path / "clean" / "SIM001" / "trajectories" /
+                        f"trial_{t:02d}.json").read_text())
+        assert a == b
+    runs = json.loads(meta_path.read_text())["runs"]  # kills before the session existed log none
+    assert 3 <= len(runs) <= kills + 1 and max(r["first_trial"] for r in runs) > 2

@@ -59,9 +59,10 @@ def _run(run_dir: Path, *, resume=False, stop_after=None):
         if stop_after is not None and c == stop_after:
             raise KeyboardInterrupt  # "killed" after this chunk's metrics, before its checkpoint
 
-    return runner.run_phase("base", models, params, CFG, model_names=NAMES, run_dir=run_dir,
-                            checkpoint_every_s=0, resume=resume, progress=False,
-                            on_chunk=on_chunk)
+    trained, kept = runner.run_phase("base", models, params, CFG, model_names=NAMES,
+                                     run_dir=run_dir, checkpoint_every_s=0, resume=resume,
+                                     progress=False, on_chunk=on_chunk)
+    return trained
 
 
 def _rows(run_dir: Path):
@@ -230,3 +231,29 @@ def test_two_device_sharding_equals_one_device(tmp_path):
     # per-device code, not a sharding bug.
     for k in one.files:
         np.testing.assert_allclose(one[k], two[k], rtol=1e-4, atol=1e-6, err_msg=k)
+
+
+def test_selection_keeps_each_models_best_scoring_weights(tmp_path):
+    """A selector that prefers model 0's first weights and every other model's latest: the
+    kept weights are the initial ones for model 0 and the final ones for the others."""
+    models, params = _fresh()
+    initial = jax.device_get(models.online)
+    calls = []
+
+    def select(online):
+        calls.append(1)
+        n = len(NAMES)
+        return np.array([-len(calls)] + [len(calls)] * (n - 1), np.float32)
+
+    trained, kept = runner.run_phase("base", models, params, CFG, model_names=NAMES,
+                                     run_dir=tmp_path, checkpoint_every_s=1e9, resume=False,
+                                     progress=False, select=select, selections=2)
+    final = jax.device_get(trained.online)
+    chunks = CFG.iterations // CFG.chunk_iterations
+    every = max(1, chunks // 2)
+    assert len(calls) == 1 + chunks // every + (chunks % every != 0)
+    for got, first, last in zip(jax.tree.leaves(kept), jax.tree.leaves(initial),
+                                jax.tree.leaves(final), strict=True):
+        np.testing.assert_array_equal(np.asarray(got)[0], np.asarray(first)[0])
+        np.testing.assert_array_equal(np.asarray(got)[1:], np.asarray(last)[1:])
+        assert not np.array_equal(np.asarray(first)[0], np.asarray(last)[0])
