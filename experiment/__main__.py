@@ -22,7 +22,8 @@ SUBCOMMANDS = {
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    parser = argparse.ArgumentParser(prog="python -m experiment", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m experiment",
+                                     description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", metavar="SUBCOMMAND")
     for name, (_, help_text) in SUBCOMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)
