@@ -46,10 +46,13 @@ class TrainConfig:
     """Phase 2 iterations."""
     finetune_envs: int = 16
     """Parallel envs per model in phase 2."""
-    finetune_batch: int = 128
+    finetune_batch: int = 256
     """Minibatch size in phase 2."""
     finetune_updates: int = 1
     """Gradient updates per iteration in phase 2."""
+    finetune_warmup: int = 1_000
+    """Phase 2 iterations of data collection before the first update. A fresh buffer that
+    holds only the first steps of episodes makes the network forget the crossing."""
     buffer_size: int = 65_536
     """Replay capacity per model (each phase starts with fresh, empty buffers)."""
     gamma: float = 0.995
@@ -83,15 +86,15 @@ class TrainConfig:
     """The original's exploration: ε-uniform, else sample softmax(Q) over valid actions."""
     epsilon_end: float = 0.005
     """Final ε of phase 1 (ε decays from 1.0 over the first 20% of it)."""
-    finetune_epsilon: float = 0.05
+    finetune_epsilon: float = 0.02
     """ε of phase 2, decaying to epsilon_end over its first 20% (the original kept 0.05)."""
     reward_scale: float = 0.01
     """Rewards are multiplied by this for learning (the optimal policy is unchanged)."""
     select_episodes: int = 64
     """Held-out greedy episodes per direction used to keep each model's best weights during
     training (0 keeps the final weights)."""
-    selections: int = 8
-    """Best-weights selections per phase, evenly spaced (plus one on the starting weights)."""
+    selections: int = 12
+    """Best-weights selections per phase, evenly spaced, the last at the end."""
     eval_episodes: int = 1000
     """Greedy evaluation episodes per direction per model."""
     chunk_iterations: int = 500

@@ -63,7 +63,8 @@ def learner_config(cfg, phase: str) -> trainer.LearnerConfig:
         updates_per_iteration=cfg.finetune_updates, buffer_size=cfg.buffer_size,
         max_hold=cfg.finetune_max_hold, lr=cfg.finetune_lr, lr_end=cfg.finetune_lr_end,
         epsilon_start=cfg.finetune_epsilon, epsilon_end=cfg.epsilon_end,
-        iterations=cfg.finetune_iterations, learning_starts=8 * cfg.finetune_batch)
+        iterations=cfg.finetune_iterations,
+        learning_starts=max(cfg.finetune_batch, cfg.finetune_warmup * cfg.finetune_envs))
 
 
 def _padded(specs: list[ModelSpec]) -> list[ModelSpec]:

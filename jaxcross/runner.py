@@ -90,10 +90,11 @@ def run_phase(
     checkpoint (and rows written after it are dropped, so the log has no duplicates).
 
     With ``select`` (stacked online weights → one score per model, higher is better), the
-    weights are scored at the start and ``selections`` times evenly spaced, and each
-    model keeps its best-scoring weights (DQN's greedy quality wanders from update to update;
-    this is the usual best-model selection on held-out episodes). Without it the final weights
-    are kept.
+    weights are scored ``selections`` times, evenly spaced (the last at the end), and each model
+    keeps its best-scoring snapshot: DQN's greedy quality wanders from update to update, and
+    this is the usual best-model selection on held-out episodes. The starting weights are not
+    candidates, so a fine-tuned variant is always a fine-tuned model, never a copy of its
+    start. Without ``select`` the final weights are kept.
     """
     mesh = trainer.model_mesh()
     chunks = max(1, cfg.iterations // cfg.chunk_iterations)
@@ -108,8 +109,6 @@ def run_phase(
         carry, meta = load_checkpoint(ckpt, carry)
         start = meta["chunk"]
         _truncate_metrics(metrics_path, name, start)
-    elif select is not None:
-        carry = _keep_best(carry, carry["models"].online, select)
     models = carry["models"]
     models = trainer.shard_models(models, mesh)
     params = trainer.shard_models(params, mesh)

@@ -234,8 +234,9 @@ def test_two_device_sharding_equals_one_device(tmp_path):
 
 
 def test_selection_keeps_each_models_best_scoring_weights(tmp_path):
-    """A selector that prefers model 0's first weights and every other model's latest: the
-    kept weights are the initial ones for model 0 and the final ones for the others."""
+    """A selector that prefers model 0's first snapshot and every other model's latest: the
+    kept weights are model 0's first snapshot (not its starting weights) and the others'
+    final ones."""
     models, params = _fresh()
     initial = jax.device_get(models.online)
     calls = []
@@ -251,9 +252,10 @@ def test_selection_keeps_each_models_best_scoring_weights(tmp_path):
     final = jax.device_get(trained.online)
     chunks = CFG.iterations // CFG.chunk_iterations
     every = max(1, chunks // 2)
-    assert len(calls) == 1 + chunks // every + (chunks % every != 0)
-    for got, first, last in zip(jax.tree.leaves(kept), jax.tree.leaves(initial),
+    assert len(calls) == chunks // every + (chunks % every != 0)
+    for got, start, last in zip(jax.tree.leaves(kept), jax.tree.leaves(initial),
                                 jax.tree.leaves(final), strict=True):
-        np.testing.assert_array_equal(np.asarray(got)[0], np.asarray(first)[0])
-        np.testing.assert_array_equal(np.asarray(got)[1:], np.asarray(last)[1:])
-        assert not np.array_equal(np.asarray(first)[0], np.asarray(last)[0])
+        got, start, last = np.asarray(got), np.asarray(start), np.asarray(last)
+        np.testing.assert_array_equal(got[1:], last[1:])
+        assert not np.array_equal(got[0], start[0])  # a trained snapshot, not the start
+        assert not np.array_equal(got[0], last[0])  # the first snapshot, not the last
