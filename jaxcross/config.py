@@ -42,7 +42,7 @@ class TrainConfig:
     """Minibatch size in phase 1."""
     base_updates: int = 2
     """Gradient updates per iteration in phase 1 (replay ratio = updates / envs)."""
-    finetune_iterations: int = 12_000
+    finetune_iterations: int = 9_000
     """Phase 2 iterations."""
     finetune_envs: int = 16
     """Parallel envs per model in phase 2."""
@@ -93,7 +93,7 @@ class TrainConfig:
     select_episodes: int = 64
     """Held-out greedy episodes per direction used to keep each model's best weights during
     training (0 keeps the final weights)."""
-    selections: int = 12
+    selections: int = 9
     """Best-weights selections per phase, evenly spaced, the last at the end."""
     eval_episodes: int = 1000
     """Greedy evaluation episodes per direction per model."""

@@ -30,6 +30,11 @@ REFERENCE_GOAL_P = 640.0  # the original's swapped goal constants
 REFERENCE_FIXED_GOAL = 106.8328125
 FIXED_STEP, FIXED_OFFROAD = -3.0, -5.0
 SHAPED_OFFROAD = -1.0
+# The paper's collision penalty: this many times the worst collision-free return. Any factor
+# ≥ 1 ranks every collision below every collision-free episode; a larger one also makes a
+# policy that trades a small collision risk for speed (the speed- and proximity-loving
+# variants) a poor bargain.
+PAPER_COLLISION_MARGIN = 3.0
 PAPER_PED_SPEED = 2.0
 PAPER_PED_TURN = 0.1  # rad per step, at most
 PAPER_PED_MAX_HEADING = math.pi / 6  # the heading stays within ±30° of "up"
@@ -178,7 +183,7 @@ def paper_exponent_params(exponents, reward: str = "shaped") -> EnvParams:
     return _params(
         exponents=e,
         shaped=shaped,
-        collision_reward=-(worst_step * limits.max() + 1.0),
+        collision_reward=-PAPER_COLLISION_MARGIN * (worst_step * limits.max() + 1.0),
         offroad_cost=SHAPED_OFFROAD if shaped else FIXED_OFFROAD - FIXED_STEP,
         offroad_masks_collision=False,
         fixed_step_reward=FIXED_STEP,
