@@ -78,20 +78,26 @@ def test_keyboard_pedestrian_is_clamped_to_the_screen():
 
 
 def test_random_pedestrian_is_seeded_and_compiles_once():
+    """Same seed, same pedestrian; other presets, θ and directions reuse the compilation (the
+    cache is counted after a first episode, as other tests in this process may have filled it
+    with other shapes already)."""
     runs = []
+    compiled = None
     for _ in range(2):
         ep = live.LiveEpisode(PARAMS, still_car(30), "random", "blue", 1, seed=5)
         while not ep.tick()[1]:
             pass
         runs.append(ep.trajectory)
+        if compiled is None:
+            compiled = [fn._cache_size() for fn in (live.STEP_RANDOM, live.STEP_MOVED, live.RESET)]
     assert runs[0].ped == runs[1].ped and runs[0].outcome == "end_of_drive"
     other = live.LiveEpisode(make_params("reference", (1, 0, -1)), still_car(3), "random",
                              "blue", 0, seed=6)
     while not other.tick()[1]:
         pass
     assert runs[0].ped[1:] != other.trajectory.ped[1:]
-    for fn in (live.STEP_RANDOM, live.STEP_MOVED, live.RESET):
-        assert fn._cache_size() == 1  # presets, θ and directions share one compilation
+    after = [fn._cache_size() for fn in (live.STEP_RANDOM, live.STEP_MOVED, live.RESET)]
+    assert after == compiled  # presets, θ and directions share one compilation
 
 
 def _drive_with_keys(ped, seed, n=120):
