@@ -170,7 +170,7 @@ class SliderPage(Screen):
 
     name = "safety"
     LEFT, RIGHT = 120, 520
-    ROWS = (140, 250, 360)
+    ROWS = (115, 215, 315)
 
     def __init__(self, snapped: bool, trial: int, n_trials: int):
         super().__init__()
@@ -266,8 +266,9 @@ class SliderPage(Screen):
         pygame.draw.rect(canvas, ACCENT if ready else TRACK, self.button, 0 if ready else 2,
                          border_radius=6)
         text(canvas, "Continue", self.button.center, 26, BG if ready else DIM, centre=True)
-        hint = "Enter to continue" if ready else "set every slider (mouse, or Tab/↑↓ and ←→)"
-        text(canvas, hint, (CANVAS[0] // 2, 412), 20, DIM, centre=True)
+        hint = ("Enter to continue" if ready else
+                "set every slider (mouse, or Tab / Up / Down to pick and Left / Right to move)")
+        text(canvas, hint, (CANVAS[0] // 2, 402), 20, DIM, centre=True)
 
 
 class AvPage(Screen):
