@@ -32,7 +32,15 @@ from pathlib import Path  # noqa: E402
 import pygame  # noqa: E402
 
 from experiment import screens, storage  # noqa: E402
-from experiment.session import Session, SessionConfig, TrialPlan, check_zoo, env_params  # noqa: E402
+from experiment.session import (  # noqa: E402
+    Session,
+    SessionConfig,
+    TrialPlan,
+    add_design_arguments,
+    check_zoo,
+    design_from_args,
+    env_params,
+)
 
 FPS = 60
 CONSENT = (
@@ -252,23 +260,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--participant", default=None,
                         help="participant ID (asked for in a dialog when not given)")
     parser.add_argument("--out", required=True, help="sessions folder (one folder each)")
-    parser.add_argument("--preset", default=None, choices=("paper", "reference"),
-                        help="env preset (default: the one the zoo was trained in, else paper)")
     parser.add_argument("--seed", type=int, default=None,
                         help="session seed (default: random, or the stored one on resume)")
-    parser.add_argument("--blocks", type=int, default=5)
-    parser.add_argument("--trials-per-block", type=int, default=10)
-    parser.add_argument("--control-trial", type=int, default=7,
-                        help="1-based control position in each block; 0 for none (7)")
-    parser.add_argument("--controls", default="fixed,human",
-                        help="control kinds to draw from: fixed, human or fixed,human")
-    sliders = parser.add_mutually_exclusive_group()
-    sliders.add_argument("--snapped", action="store_true", help="whole-point sliders")
-    sliders.add_argument("--continuous", action="store_true",
-                         help="continuous sliders, 2 decimals (default)")
-    parser.add_argument("--max-steps", type=int, default=None, help="cap on a trial's steps")
+    add_design_arguments(parser)
     parser.add_argument("--window", default="640x480", help="window size WxH (640x480)")
-    parser.add_argument("--drives", default=None, help="human drive file (default: shipped)")
 
 
 def parse_window(text: str) -> tuple[int, int]:
@@ -297,13 +292,9 @@ def build(args: argparse.Namespace, **app_kw) -> App:
     except (ZooError, DriveError) as e:
         raise ValueError(str(e)) from None
     seed = args.seed
-    config = SessionConfig(
-        blocks=args.blocks, trials_per_block=args.trials_per_block,
-        control_trial=args.control_trial,
-        control_kinds=tuple(k for k in args.controls.split(",") if k),
-        sliders="snapped" if args.snapped else "continuous",
-        seed=secrets.randbelow(2**31 - 1) if seed is None else seed,
-        preset=args.preset or zoo_preset(zoo), max_steps=args.max_steps)
+    config = SessionConfig(**{
+        **design_from_args(args), "preset": args.preset or zoo_preset(zoo),
+        "seed": secrets.randbelow(2**31 - 1) if seed is None else seed})
     check_zoo(zoo, config)
     if not config.uses_human_drives:
         drives = []

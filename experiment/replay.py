@@ -22,17 +22,17 @@ A zoo that is missing, foreign, corrupted or lacks the model is refused with one
 from __future__ import annotations
 
 import argparse
-import contextlib
+import io
 import json
 import os
 import sys
-import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 
 from experiment import drives as drive_files
+from experiment.storage import atomic_write
 from jaxcross.render import CAR_COLOURS
 
 DIRECTION_ALIASES = {"right": 0, "left_to_right": 0, "left": 1, "right_to_left": 1}
@@ -226,17 +226,10 @@ def save_gif(path, factories, every: int = 1, fps: int = 60):
     path = Path(path)
     gen = frames()
     first = next(gen)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".gif", dir=path.parent or ".")
-    os.close(fd)
-    try:
-        first.save(tmp, format="GIF", save_all=True, append_images=gen, duration=duration,
-                   loop=0, optimize=False, disposal=1)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    buffer = io.BytesIO()
+    first.save(buffer, format="GIF", save_all=True, append_images=gen, duration=duration,
+               loop=0, optimize=False, disposal=1)
+    atomic_write(path, buffer.getvalue())
     return count[0], [e.trajectory for e in episodes]
 
 

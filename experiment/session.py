@@ -20,6 +20,7 @@ completed trials from their stored rows (how a crashed session resumes).
 
 from __future__ import annotations
 
+import argparse
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -366,3 +367,30 @@ def cap_steps(params, max_steps: int | None):
 
     limit = jnp.minimum(params.time_limit, jnp.asarray(max_steps, params.time_limit.dtype))
     return params.replace(time_limit=limit)
+
+
+def add_design_arguments(parser: argparse.ArgumentParser) -> None:
+    """The session-design options shared by ``run`` and ``simulate``."""
+    parser.add_argument("--preset", default=None, choices=PRESETS,
+                        help="env preset (default: the one the zoo was trained in, else paper)")
+    parser.add_argument("--blocks", type=int, default=5)
+    parser.add_argument("--trials-per-block", type=int, default=10)
+    parser.add_argument("--control-trial", type=int, default=7,
+                        help="1-based control position in each block; 0 for none (7)")
+    parser.add_argument("--controls", default="fixed,human",
+                        help="control kinds to draw from: fixed, human or fixed,human")
+    sliders = parser.add_mutually_exclusive_group()
+    sliders.add_argument("--snapped", action="store_true", help="whole-point ratings")
+    sliders.add_argument("--continuous", action="store_true",
+                         help="continuous ratings, 2 decimals (default)")
+    parser.add_argument("--max-steps", type=int, default=None, help="cap on a trial's steps")
+    parser.add_argument("--drives", default=None, help="human drive file (default: shipped)")
+
+
+def design_from_args(args: argparse.Namespace) -> dict:
+    """``SessionConfig`` keyword arguments from ``add_design_arguments``' options (no seed)."""
+    return dict(blocks=args.blocks, trials_per_block=args.trials_per_block,
+                control_trial=args.control_trial,
+                control_kinds=tuple(k for k in args.controls.split(",") if k),
+                sliders="snapped" if args.snapped else "continuous",
+                preset=args.preset, max_steps=args.max_steps)

@@ -44,8 +44,10 @@ from experiment.session import (  # noqa: E402
     Session,
     SessionConfig,
     TrialPlan,
+    add_design_arguments,
     cap_steps,
     check_zoo,
+    design_from_args,
 )
 from jaxcross.zoo import FIXED_NAME, ZooError, theta_name  # noqa: E402
 
@@ -426,19 +428,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n", type=int, default=124, help="simulated participants (124)")
     parser.add_argument("--out", required=True, help="sessions folder (one folder each)")
     parser.add_argument("--seed", type=int, default=0, help="simulation seed (0)")
-    parser.add_argument("--preset", default=None, choices=("paper", "reference"),
-                        help="env preset (default: the one the zoo was trained in, else paper)")
-    parser.add_argument("--blocks", type=int, default=5)
-    parser.add_argument("--trials-per-block", type=int, default=10)
-    parser.add_argument("--control-trial", type=int, default=7,
-                        help="1-based control position in each block; 0 for none (7)")
-    parser.add_argument("--controls", default="fixed,human",
-                        help="control kinds to draw from: fixed, human or fixed,human")
-    sliders = parser.add_mutually_exclusive_group()
-    sliders.add_argument("--snapped", action="store_true", help="whole-point ratings")
-    sliders.add_argument("--continuous", action="store_true", help="2-decimal ratings (default)")
-    parser.add_argument("--max-steps", type=int, default=None, help="cap on a trial's steps")
-    parser.add_argument("--drives", default=None, help="human drive file (default: shipped)")
+    add_design_arguments(parser)
     parser.add_argument("--fsync", action="store_true", help="fsync every write (slower)")
     parser.add_argument("--no-calibrate", action="store_true",
                         help="skip the θ* calibration and the summary's preference check")
@@ -452,11 +442,7 @@ def main(args: argparse.Namespace) -> int:
         print("error: --n must be at least 1", file=sys.stderr)
         return 2
     try:
-        config_kw = dict(blocks=args.blocks, trials_per_block=args.trials_per_block,
-                         control_trial=args.control_trial,
-                         control_kinds=tuple(k for k in args.controls.split(",") if k),
-                         sliders="snapped" if args.snapped else "continuous",
-                         preset=args.preset, max_steps=args.max_steps)
+        config_kw = design_from_args(args)
         SessionConfig(**{**config_kw, "preset": args.preset or "paper"})
         drives = load(args.drives) if args.drives else None
         simulate(args.zoo, args.out, args.n, seed=args.seed, config_kw=config_kw,

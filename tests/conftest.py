@@ -24,3 +24,17 @@ def shared_data() -> Path:
 @pytest.fixture(scope="session")
 def reference_traces(shared_data):
     return json.loads((shared_data / "reference_traces.json").read_text())["episodes"]
+
+
+def eq4(r: float) -> int:
+    """Eq. 4 written out from the paper's intervals — an oracle independent of jaxcross:
+    [−3, −1.8] → −2, (−1.8, −0.6] → −1, (−0.6, 0.6) → 0, [0.6, 1.8) → 1, [1.8, 3] → 2."""
+    if r <= -1.8:
+        return -2
+    if r <= -0.6:
+        return -1
+    if r < 0.6:
+        return 0
+    if r < 1.8:
+        return 1
+    return 2

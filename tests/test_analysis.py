@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import eq4  # the paper's Eq. 4 written out, independent of jaxcross
 from matplotlib import image as mpimg
 
 from experiment.__main__ import main as experiment_main
@@ -24,17 +25,6 @@ from experiment.analysis.paper import fmt_num
 EXPONENT = {-2: "0.33", -1: "0.5", 0: "1.0", 1: "2.0", 2: "3.0"}
 
 
-def eq4(r: float) -> int:
-    """Eq. 4 written out from the paper's intervals."""
-    if r <= -1.8:
-        return -2
-    if r <= -0.6:
-        return -1
-    if r < 0.6:
-        return 0
-    if r < 1.8:
-        return 1
-    return 2
 
 
 def simulate_participant(rng: np.random.Generator, name: str, blocks: int = 5,

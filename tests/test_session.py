@@ -7,6 +7,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
+from conftest import eq4  # the paper's Eq. 4 written out, independent of jaxcross
 
 from experiment.session import (
     COLOURS,
@@ -21,17 +22,6 @@ DRIVES = [HumanDrive(f"H_l/traj_{i}", "right_to_left") for i in range(5)] + [
 EXP = {-2: "0.33", -1: "0.5", 0: "1.0", 1: "2.0", 2: "3.0"}
 
 
-def eq4(r: float) -> int:
-    """Eq. 4 from the paper's intervals, written out independently."""
-    if r <= -1.8:
-        return -2
-    if r <= -0.6:
-        return -1
-    if r < 0.6:
-        return 0
-    if r < 1.8:
-        return 1
-    return 2
 
 
 def run(config: SessionConfig, rating_rng: np.random.Generator, drives=DRIVES):
