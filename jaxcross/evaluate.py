@@ -149,15 +149,16 @@ def evaluate_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 
     return results
 
 
-def selection_score(metrics: dict) -> float:
+def selection_score(metrics: dict, collision_value: float) -> float:
     """A model's greedy quality under its own reward, for keeping the best weights: the mean
-    return, or — where a reference collision made it −∞ — the collision-free mean return minus
-    a penalty that outweighs any return."""
+    return; where a reference collision made it −∞, collisions count as ``collision_value``
+    (the learner's finite floor), so the score ranks snapshots the way the learner does."""
     if np.isfinite(metrics["mean_return"]):
         return metrics["mean_return"]
+    rate = metrics["collision_rate"]
     safe = metrics["mean_return_no_collision"]
-    safe = 0.0 if not np.isfinite(safe) else safe
-    return safe - (abs(safe) + 1e4) * 10.0 * metrics["collision_rate"]
+    safe = collision_value if not np.isfinite(safe) else safe
+    return (1.0 - rate) * safe + rate * collision_value
 
 
 def params_for_models(models: Sequence, preset: str) -> EnvParams:

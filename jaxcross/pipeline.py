@@ -94,6 +94,7 @@ def _selector(cfg, params):
     evaluation does not use), under each model's own reward; None when switched off."""
     if cfg.select_episodes <= 0:
         return None
+    cfg_floor = trainer.LearnerConfig().reward_floor
 
     def score(online) -> np.ndarray:
         weights = to_zoo_layers(jax.device_get(online))
@@ -103,7 +104,8 @@ def _selector(cfg, params):
                                   jax.numpy.asarray(dqn.INPUT_SCALE), params,
                                   episodes=cfg.select_episodes, seed=cfg.seed + 2,
                                   models_per_batch=len(layers[0][0]))
-        return np.array([selection_score(m) for m in metrics])
+        floor = cfg_floor * np.asarray(jax.vmap(trainer.reward_normaliser)(params))
+        return np.array([selection_score(m, f) for m, f in zip(metrics, floor, strict=True)])
 
     return score
 
