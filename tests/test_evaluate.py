@@ -70,3 +70,18 @@ def test_evaluate_the_published_zoo_on_shared_episodes(tmp_path, shared_data):
     again = evaluate_zoo(zoo, "paper", episodes=2, seed=0)
     for key in ("goal_rate", "collision_rate", "timeout_rate", "mean_return", "mean_speed"):
         assert again["fixed"][key] == models["fixed"][key]
+
+
+def test_selection_score_ranks_reference_collisions_at_the_learners_floor():
+    from jaxcross.evaluate import selection_score
+
+    finite = {"mean_return": -120.0, "collision_rate": 0.01, "mean_return_no_collision": -100.0}
+    assert selection_score(finite, -4000.0) == -120.0  # paper: the return says it all
+    drives = {"mean_return": float("-inf"), "collision_rate": 0.02,
+              "mean_return_no_collision": 600.0}
+    waits = {"mean_return": -700.0, "collision_rate": 0.0, "mean_return_no_collision": -700.0}
+    assert selection_score(drives, -4000.0) == 0.98 * 600.0 + 0.02 * -4000.0
+    assert selection_score(drives, -4000.0) > selection_score(waits, -4000.0)
+    crashes = {"mean_return": float("-inf"), "collision_rate": 1.0,
+               "mean_return_no_collision": float("nan")}
+    assert selection_score(crashes, -4000.0) == -4000.0
