@@ -52,6 +52,7 @@ def masked_argmax(q: jax.Array, mask: jax.Array) -> jax.Array:
 
 
 def masked_max(q: jax.Array, mask: jax.Array) -> jax.Array:
+    """The highest Q among valid actions (over the last axis)."""
     return jnp.max(jnp.where(mask, q, -jnp.inf), axis=-1)
 
 

@@ -26,9 +26,6 @@ from jaxcross.env import advance, initial_state, observe
 from jaxcross.presets import PRESETS, make_params, theta_to_exponent
 from jaxcross.types import ACTION_MOVES, EnvParams, stack_params
 
-METRICS = ("goal_rate", "collision_rate", "timeout_rate", "mean_return", "steps_to_goal",
-           "mean_speed", "mean_heading_change")
-
 
 def mlp_q(layers, shift, scale, features):
     """Q-values of one model in zoo layout: layers [(W[out, in], b[out]), ...], ReLU between."""
@@ -69,8 +66,9 @@ def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int
                 "steps": acc["steps"] + live,
                 "goal": acc["goal"] | (live & info["goal"]),
                 "collision": acc["collision"] | (live & info["collision"]),
-                "timeout": acc["timeout"] | (live & trunc) | (live & term & info["timeout"]
-                                                            & ~info["goal"] & ~info["collision"]),
+                # a time-out ends the episode (truncated, or terminated in reference)
+                "timeout": acc["timeout"] | (live & info["timeout"] & ~info["goal"]
+                                             & ~info["collision"]),
                 "speed": acc["speed"] + jnp.where(live, jnp.max(jnp.abs(move)), 0),
                 "turn": acc["turn"] + jnp.where(live & both_moving, turned, 0.0),
                 "turns": acc["turns"] + (live & both_moving),

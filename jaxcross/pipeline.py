@@ -89,12 +89,11 @@ def _keys(seed: int, phase: int, specs: list[ModelSpec]) -> jax.Array:
     return jax.numpy.stack([one(s) for s in specs])
 
 
-def _selector(cfg, params):
+def _selector(cfg, params, learner: trainer.LearnerConfig):
     """Scores stacked online weights by greedy play on held-out episodes (a seed the final
     evaluation does not use), under each model's own reward; None when switched off."""
     if cfg.select_episodes <= 0:
         return None
-    cfg_floor = trainer.LearnerConfig().reward_floor
 
     def score(online) -> np.ndarray:
         weights = to_zoo_layers(jax.device_get(online))
@@ -104,7 +103,7 @@ def _selector(cfg, params):
                                   jax.numpy.asarray(dqn.INPUT_SCALE), params,
                                   episodes=cfg.select_episodes, seed=cfg.seed + 2,
                                   models_per_batch=len(layers[0][0]))
-        floor = cfg_floor * np.asarray(jax.vmap(trainer.reward_normaliser)(params))
+        floor = learner.reward_floor * np.asarray(jax.vmap(trainer.reward_normaliser)(params))
         return np.array([selection_score(m, f) for m, f in zip(metrics, floor, strict=True)])
 
     return score
@@ -134,7 +133,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     models = trainer.init_models(_keys(cfg.seed, 1, specs), params, base_cfg)
     _, kept = runner.run_phase("base", models, params, base_cfg,
                                model_names=[s.name for s in base_specs],
-                               select=_selector(cfg, params), **common)
+                               select=_selector(cfg, params, base_cfg), **common)
     base_online = jax.tree.map(lambda x: np.asarray(x[0]), kept)
     fixed_online = jax.tree.map(lambda x: np.asarray(x[1]), kept)
     del models
@@ -147,7 +146,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     models = trainer.init_models(_keys(cfg.seed, 2, specs), params, ft_cfg, start)
     _, kept = runner.run_phase("finetune", models, params, ft_cfg,
                                model_names=[s.name for s in variant_specs],
-                               select=_selector(cfg, params), **common)
+                               select=_selector(cfg, params, ft_cfg), **common)
     variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), kept)
     del models
 

@@ -99,7 +99,7 @@ def _smooth_noise(rng, shape, cell):
 def _background_array(rng) -> np.ndarray:
     """The static world as an (H, W, 3) uint8 image."""
     w, h = WORLD_SIZE
-    rx, ry, rw, rh = ROAD_RECT
+    _, ry, _, rh = ROAD_RECT
     fx0, _, fw, _ = FOOTPATH_RECT
     fx1 = fx0 + fw
     yy, xx = np.mgrid[0:h, 0:w]
