@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxcross.types import (
     ACTION_MOVES,
@@ -27,18 +28,19 @@ from jaxcross.types import (
     EnvParams,
 )
 
-_MOVES = jnp.asarray(ACTION_MOVES)
-_HALF = jnp.array([CAR_W // 2, CAR_H // 2], jnp.int32)
+# Module constants stay numpy: a jnp array made at import time becomes a tracer when this module
+# is first imported inside a ``jax.jit`` trace (the lazy ``jaxcross.step``), and leaks.
+_HALF = np.array([CAR_W // 2, CAR_H // 2], np.int32)
 
 
 def car_move(action: jax.Array) -> jax.Array:
     """Displacement int32[2] of an action id (0..24)."""
-    return _MOVES[action]
+    return jnp.asarray(ACTION_MOVES)[action]
 
 
 def action_mask(car: jax.Array) -> jax.Array:
     """bool[25]: a move is valid iff the car centre after it stays on screen; no-op always."""
-    centre = car + _HALF + _MOVES
+    centre = car + _HALF + ACTION_MOVES
     inside = (centre[:, 0] >= 0) & (centre[:, 0] < SCREEN_W)
     inside &= (centre[:, 1] >= 0) & (centre[:, 1] < SCREEN_H)
     return inside.at[NOOP].set(True)
