@@ -43,6 +43,7 @@ import pygame  # noqa: E402
 
 from jaxcross import env  # noqa: E402
 from jaxcross.actions import NOOP, move_to_action  # noqa: E402
+from jaxcross.dynamics import PED_DRAWS  # noqa: E402
 from jaxcross.render import WORLD_SIZE, Renderer, Scene  # noqa: E402
 from jaxcross.types import DIRECTION_NAMES, PED_H, PED_W, SCREEN_H, SCREEN_W  # noqa: E402
 
@@ -70,7 +71,8 @@ def warm_up(params) -> None:
     _, state = RESET(jax.random.key(0), params, np.int32(0))
     state = INITIAL(np.int32(0), np.asarray(env.KEYBOARD_SPAWN, np.float32), params)
     jax.block_until_ready(OBSERVE(state))
-    jax.block_until_ready(STEP_RANDOM(state, np.int32(NOOP), np.float32(0.5), params))
+    draws = np.full(PED_DRAWS, 0.5, np.float32)
+    jax.block_until_ready(STEP_RANDOM(state, np.int32(NOOP), draws, params))
     jax.block_until_ready(STEP_MOVED(state, np.int32(NOOP), np.zeros(2, np.float32), params))
 
 
@@ -289,7 +291,7 @@ class LiveEpisode:
             return self._finish("end_of_drive")
         action = np.int32(action)
         if self.ped_control == "random":
-            draw = np.float32(self._draws.random())
+            draw = self._draws.random(PED_DRAWS, np.float32)
             out = STEP_RANDOM(self._state, action, draw, self.params)
             moved = None
         else:

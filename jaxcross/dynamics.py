@@ -7,6 +7,8 @@ recorded from the original simulator and compare step for step. All functions wo
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,6 +20,10 @@ from jaxcross.types import (
     CAR_W,
     FOOTPATH_RECT,
     GOAL_POINT,
+    HEADING_PED,
+    KERB_BAND,
+    KERB_Y,
+    KEY_STEP,
     NOOP,
     PED_H,
     PED_SPAWN,
@@ -25,7 +31,9 @@ from jaxcross.types import (
     ROAD_RECT,
     SCREEN_H,
     SCREEN_W,
+    WALKER_PED,
     EnvParams,
+    EnvState,
 )
 
 # Module constants stay numpy: a jnp array made at import time becomes a tracer when this module
@@ -122,12 +130,80 @@ def heading_ped_step(
     return ped + step.astype(ped.dtype), new_heading.astype(heading.dtype)
 
 
-def random_ped_step(
-    ped: jax.Array, heading: jax.Array, draw: jax.Array, params: EnvParams
-) -> tuple[jax.Array, jax.Array]:
-    """One random-pedestrian step under the params' pedestrian model."""
-    return jax.lax.cond(
-        params.ped_model == 0,
-        lambda: (reference_ped_step(ped, draw).astype(ped.dtype), heading),
-        lambda: heading_ped_step(ped, heading, draw, params),
-    )
+class PedMove(NamedTuple):
+    """Where one step takes the pedestrian, with the walker's own counters."""
+
+    ped: jax.Array
+    heading: jax.Array
+    pause: jax.Array
+    side: jax.Array
+    kerb: jax.Array
+    go: jax.Array
+
+
+PED_DRAWS = 4  # uniforms per pedestrian step: heading/reference, event, event length, duty
+
+
+def sample_walker(draws: jax.Array, params: EnvParams) -> jax.Array:
+    """An episode's walker style from ``WALKER_SIZE + 1`` uniforms: every field uniform between
+    ``walker_low`` and ``walker_high``; caution only with probability ``caution_share``."""
+    low, high = params.walker_low, params.walker_high
+    style = low + draws[:-1].astype(low.dtype) * (high - low)
+    cautious = draws[-1] < params.caution_share
+    return style.at[6].set(jnp.where(cautious, style[6], 0.0))
+
+
+def walker_step(state: EnvState, draws: jax.Array, params: EnvParams) -> PedMove:
+    """A participant-like walker (what a person's keys do): 2 px per held key per axis.
+
+    It stands ``delay`` steps at the spawn, then walks up with "up" held on a ``duty`` share of
+    steps, starts pauses (mean ``pause_steps``), sideways runs of 3–11 steps and single steps
+    back at the given rates; on reaching the kerb it stands ``kerb_wait`` steps, and a cautious
+    walker also stands there while the car's centre is within ``caution`` px horizontally. A
+    darting walker stands at the kerb until the car is within ``dart`` px, then crosses at full
+    speed without pausing. The car it reacts to is where the car was at the start of the step.
+    ``draws``: [side sign, event, event length, duty coin], uniform in [0, 1).
+    """
+    delay, duty, pause_rate, pause_steps, side_rate, back_rate, caution, dart, kerb_wait = (
+        state.walker[i] for i in range(9))
+    u_sign, u_event, u_len, u_duty = (draws[i] for i in range(PED_DRAWS))
+    ped = state.ped
+    started = state.time >= delay
+    gap = jnp.abs((state.car[0] + CAR_W / 2) - (ped[0] + PED_W / 2))
+    at_kerb = (ped[1] >= KERB_Y) & (ped[1] < KERB_Y + KERB_BAND)
+    go = state.ped_go | ((dart > 0) & at_kerb & (gap <= dart))
+    arrive = at_kerb & ~state.ped_kerb
+    free = started & ~go  # a dash ignores pauses and sidesteps
+    pause = jnp.where(arrive, jnp.round(kerb_wait).astype(jnp.int32),
+                      jnp.maximum(state.ped_pause - 1, 0))
+    start_pause = free & (pause == 0) & (u_event < pause_rate)
+    length = 1 + jnp.floor(-jnp.log1p(-u_len) * pause_steps).astype(jnp.int32)
+    pause = jnp.where(start_pause, length, pause)
+    side_at = pause_rate + side_rate
+    start_side = free & (state.ped_side == 0) & (u_event >= pause_rate) & (u_event < side_at)
+    sign = jnp.where(u_sign < 0.5, -1, 1)
+    side = jnp.where(start_side, sign * (3 + jnp.floor(u_len * 9).astype(jnp.int32)),
+                     state.ped_side - jnp.sign(state.ped_side))
+    back = free & (u_event >= side_at) & (u_event < side_at + back_rate)
+    hold = at_kerb & (((caution > 0) & (gap < caution)) | ((dart > 0) & ~go))
+    walking = started & (pause == 0) & ~hold & (go | (u_duty < duty))
+    dy = jnp.where(back, KEY_STEP, jnp.where(walking, -KEY_STEP, 0.0))
+    dx = jnp.where(started & ~go & (side != 0), KEY_STEP * jnp.sign(side), 0.0)
+    moved = ped + jnp.stack([dx, dy]).astype(ped.dtype)
+    bound = jnp.array([SCREEN_W - PED_W, SCREEN_H - PED_H], ped.dtype)
+    moved = jnp.where(params.ped_clamp, jnp.clip(moved, 0, bound), moved)
+    return PedMove(moved, state.ped_heading, pause, side, state.ped_kerb | arrive, go)
+
+
+def pedestrian_step(state: EnvState, draws: jax.Array, params: EnvParams) -> PedMove:
+    """One random-pedestrian step under the episode's pedestrian model (``state.ped_kind``)."""
+    draws = draws.astype(state.ped.dtype)
+    unchanged = PedMove(state.ped, state.ped_heading, state.ped_pause, state.ped_side,
+                        state.ped_kerb, state.ped_go)
+    reference = unchanged._replace(ped=reference_ped_step(state.ped, draws[0]).astype(
+        state.ped.dtype))
+    ped, heading = heading_ped_step(state.ped, state.ped_heading, draws[0], params)
+    walked = walker_step(state, draws, params)
+    kind = state.ped_kind
+    pick = lambda a, b, c: jnp.where(kind == WALKER_PED, c, jnp.where(kind == HEADING_PED, b, a))  # noqa: E731
+    return jax.tree.map(pick, reference, unchanged._replace(ped=ped, heading=heading), walked)

@@ -11,8 +11,14 @@ is removed. A masked-out (or out-of-range) action is a documented no-op: the car
 action 24 had been taken, and ``info["valid_action"]`` is False.
 
 ``step`` draws the pedestrian's randomness from ``key``; ``step_with_draws`` takes the uniform
-draw explicitly (conformance tests feed the original's recorded draws), and
+draws explicitly (conformance tests feed the original's recorded draws), and
 ``step_with_pedestrian`` moves the pedestrian by a given displacement (keyboard control).
+
+Pedestrians (``EnvParams.ped_model``): the original's random walk (reference), the paper's
+steady 2 px/step walk (heading), or a participant-like walker whose style — start delay, duty
+cycle, pauses, sidesteps, steps back, caution at the kerb, kerb waits, clamping to the screen —
+is drawn per episode from ranges in the params (``jaxcross.dynamics.walker_step``); a walker
+params may hand a share of its episodes to the heading walk (a mixture).
 """
 
 from __future__ import annotations
@@ -25,10 +31,13 @@ from jaxcross.reward import reward_terms, step_reward
 from jaxcross.types import (
     CAR_H,
     CAR_W,
+    HEADING_PED,
     NOOP,
     NUM_ACTIONS,
     PED_H,
     PED_W,
+    WALKER_PED,
+    WALKER_SIZE,
     EnvParams,
     EnvState,
     Observation,
@@ -60,10 +69,13 @@ def observe(state: EnvState) -> Observation:
     return Observation(features, dynamics.action_mask(state.car))
 
 
-def initial_state(direction, ped, params: EnvParams) -> EnvState:
-    """The state at time 0 for a direction and a pedestrian top-left."""
-    del params  # the start does not depend on the preset; kept for a uniform signature
+def initial_state(direction, ped, params: EnvParams, *, kind=None, walker=None) -> EnvState:
+    """The state at time 0 for a direction and a pedestrian top-left; ``kind`` (default: the
+    params' pedestrian model) and ``walker`` (the walker's style, default all zeros: a walker
+    that stands still) set the episode's pedestrian."""
     direction = jnp.asarray(direction, jnp.int32)
+    kind = params.ped_model if kind is None else kind
+    walker = jnp.zeros(WALKER_SIZE, _float()) if walker is None else walker
     return EnvState(
         car=dynamics.car_start(direction),
         last_move=jnp.zeros(2, jnp.int32),
@@ -72,14 +84,36 @@ def initial_state(direction, ped, params: EnvParams) -> EnvState:
         ped_present=jnp.array(True),
         direction=direction,
         time=jnp.zeros((), jnp.int32),
+        ped_kind=jnp.asarray(kind, jnp.int32),
+        walker=jnp.asarray(walker, _float()),
+        ped_pause=jnp.zeros((), jnp.int32),
+        ped_side=jnp.zeros((), jnp.int32),
+        ped_kerb=jnp.array(False),
+        ped_go=jnp.array(False),
     )
+
+
+RESET_DRAWS = 3 + WALKER_SIZE + 1  # spawn x, spawn y, heading-share coin, style, caution coin
+
+
+def initial_state_with_draws(direction, draws, params: EnvParams) -> EnvState:
+    """A random episode start from ``RESET_DRAWS`` uniforms: the pedestrian's spawn (the
+    original's ±2 px around (320, 420); a walker starts where the keyboard pedestrian does),
+    its model for this episode and, for a walker, its style."""
+    draws = jnp.asarray(draws, _float())
+    walks = (params.ped_model == WALKER_PED) & (draws[2] >= params.heading_share)
+    kind = jnp.where((params.ped_model == WALKER_PED) & ~walks, HEADING_PED, params.ped_model)
+    spawn = jnp.where(walks, jnp.asarray(KEYBOARD_SPAWN, _float()),
+                      dynamics.spawn_pedestrian(draws[:2], _float()))
+    walker = dynamics.sample_walker(draws[3:], params)
+    return initial_state(direction, spawn, params, kind=kind, walker=walker)
 
 
 def reset_to(key: jax.Array, params: EnvParams, direction) -> tuple[Observation, EnvState]:
     """Reset with a given direction (0 left→right, 1 right→left) and a random spawn."""
     check_params(params)
-    draws = jax.random.uniform(key, (2,), _float())
-    state = initial_state(direction, dynamics.spawn_pedestrian(draws, _float()), params)
+    state = initial_state_with_draws(
+        direction, jax.random.uniform(key, (RESET_DRAWS,), _float()), params)
     return observe(state), state
 
 
@@ -89,7 +123,7 @@ def reset(key: jax.Array, params: EnvParams) -> tuple[Observation, EnvState]:
     return reset_to(k_spawn, params, jax.random.randint(k_direction, (), 0, 2))
 
 
-def advance(state: EnvState, action, ped, ped_heading, params: EnvParams):
+def advance(state: EnvState, action, walked: dynamics.PedMove, params: EnvParams):
     """Apply a car action given where the pedestrian moves to; the shared core of every step."""
     check_params(params)
     action = jnp.asarray(action, jnp.int32)
@@ -99,6 +133,7 @@ def advance(state: EnvState, action, ped, ped_heading, params: EnvParams):
     move = dynamics.car_move(action)
     car = state.car + move
 
+    ped = walked.ped
     collision = dynamics.collides(car, ped, state.ped_present)
     offroad = ~dynamics.on_road(car)
     goal = dynamics.reached_goal(car, state.direction)
@@ -114,7 +149,9 @@ def advance(state: EnvState, action, ped, ped_heading, params: EnvParams):
     terminated = collision | goal | (timeout & params.timeout_terminal)
     truncated = timeout & ~terminated
 
-    shown = state.replace(car=car, last_move=move, ped=ped, ped_heading=ped_heading, time=time)
+    shown = state.replace(car=car, last_move=move, ped=ped, ped_heading=walked.heading, time=time,
+                          ped_pause=walked.pause, ped_side=walked.side, ped_kerb=walked.kerb,
+                          ped_go=walked.go)
     obs = observe(shown)
     stays = dynamics.ped_fully_on_screen(ped) | terminated | truncated
     next_state = shown.replace(ped_present=state.ped_present & stays)
@@ -132,38 +169,46 @@ def advance(state: EnvState, action, ped, ped_heading, params: EnvParams):
     return obs, next_state, reward.astype(_float()), terminated, truncated, info
 
 
-def step_with_draws(state: EnvState, action, draw, params: EnvParams):
-    """``step`` with the pedestrian's uniform draw given explicitly."""
-    ped, heading = dynamics.random_ped_step(
-        state.ped, state.ped_heading, jnp.asarray(draw, _float()), params
-    )
-    return advance(state, action, ped, heading, params)
+def step_with_draws(state: EnvState, action, draws, params: EnvParams):
+    """``step`` with the pedestrian's uniform draws given explicitly: ``PED_DRAWS`` of them, or
+    one scalar (the reference and heading pedestrians use only the first; a scalar leaves the
+    walker's other draws at 0.5)."""
+    draws = jnp.asarray(draws, _float())
+    if draws.ndim == 0:
+        draws = jnp.concatenate([draws[None], jnp.full(dynamics.PED_DRAWS - 1, 0.5, _float())])
+    return advance(state, action, dynamics.pedestrian_step(state, draws, params), params)
 
 
 def step(key: jax.Array, state: EnvState, action, params: EnvParams):
     """One step with the random pedestrian."""
-    return step_with_draws(state, action, jax.random.uniform(key, (), _float()), params)
+    draws = jax.random.uniform(key, (dynamics.PED_DRAWS,), _float())
+    return step_with_draws(state, action, draws, params)
 
 
 def step_with_pedestrian(state: EnvState, action, ped_move, params: EnvParams):
     """One step with the pedestrian moved by ``ped_move`` px (keyboard control)."""
     ped = state.ped + jnp.asarray(ped_move, state.ped.dtype)
-    return advance(state, action, ped, state.ped_heading, params)
+    walked = dynamics.PedMove(ped, state.ped_heading, state.ped_pause, state.ped_side,
+                              state.ped_kerb, state.ped_go)
+    return advance(state, action, walked, params)
 
 
-AUTO_RESET_DRAWS = 4  # pedestrian step, direction, spawn x, spawn y
+# step_auto_with_draws' uniforms: the pedestrian's step, then the next episode's direction
+# (index DIRECTION_DRAW, ≥ 0.5 → right→left) and start.
+DIRECTION_DRAW = dynamics.PED_DRAWS
+AUTO_RESET_DRAWS = dynamics.PED_DRAWS + 1 + RESET_DRAWS
 
 
 def step_auto_with_draws(state: EnvState, action, draws, params: EnvParams):
-    """``step_auto`` with its four uniform draws given explicitly (one pedestrian step, then the
-    direction and the spawn of the next episode). Training loops draw these for every env at
-    once, which is much cheaper on a CPU than splitting a key per env per step."""
+    """``step_auto`` with its ``AUTO_RESET_DRAWS`` uniforms given explicitly (the pedestrian's
+    step, then the direction and the start of the next episode). Training loops draw these for
+    every env at once, which is much cheaper on a CPU than splitting a key per env per step."""
     draws = jnp.asarray(draws, _float())
     obs, stepped, reward, terminated, truncated, info = step_with_draws(
-        state, action, draws[0], params
+        state, action, draws[:DIRECTION_DRAW], params
     )
-    direction = (draws[1] >= 0.5).astype(jnp.int32)
-    fresh = initial_state(direction, dynamics.spawn_pedestrian(draws[2:], _float()), params)
+    direction = (draws[DIRECTION_DRAW] >= 0.5).astype(jnp.int32)
+    fresh = initial_state_with_draws(direction, draws[DIRECTION_DRAW + 1:], params)
     done = terminated | truncated
     next_state = jax.tree.map(lambda new, old: jnp.where(done, new, old), fresh, stepped)
     next_obs = jax.tree.map(

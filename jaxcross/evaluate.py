@@ -21,8 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcross import dqn
-from jaxcross.dynamics import random_ped_step, spawn_pedestrian
-from jaxcross.env import advance, initial_state, observe
+from jaxcross.dynamics import PED_DRAWS, pedestrian_step
+from jaxcross.env import RESET_DRAWS, advance, initial_state_with_draws, observe
 from jaxcross.presets import PRESETS, make_params, theta_to_exponent
 from jaxcross.types import ACTION_MOVES, EnvParams, stack_params
 
@@ -39,8 +39,8 @@ def mlp_q(layers, shift, scale, features):
 
 def _episode_tables(key, episodes: int, horizon: int):
     k_spawn, k_steps = jax.random.split(key)
-    spawn = jax.random.uniform(k_spawn, (2, episodes, 2))
-    steps = jax.random.uniform(k_steps, (2, episodes, horizon))
+    spawn = jax.random.uniform(k_spawn, (2, episodes, RESET_DRAWS))
+    steps = jax.random.uniform(k_steps, (2, episodes, horizon, PED_DRAWS))
     return spawn, steps
 
 
@@ -48,15 +48,15 @@ def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int
     """One model, one direction, one episode: greedy play; returns per-episode outcomes."""
 
     def run(direction, spawn_draws, step_draws):
-        state = initial_state(direction, spawn_pedestrian(spawn_draws), params)
+        state = initial_state_with_draws(direction, spawn_draws, params)
 
         def body(carry):
             t, state, obs, done, acc = carry
             draw = step_draws[t]
             q = mlp_q(layers, shift, scale, obs.features)
             action = dqn.masked_argmax(q, obs.action_mask)
-            ped, heading = random_ped_step(state.ped, state.ped_heading, draw, params)
-            obs2, state2, reward, term, trunc, info = advance(state, action, ped, heading, params)
+            walked = pedestrian_step(state, draw, params)
+            obs2, state2, reward, term, trunc, info = advance(state, action, walked, params)
             live = ~done
             move = jnp.asarray(ACTION_MOVES)[info["action"]]
             turned = (1.0 - info["steering_term"]) * jnp.pi

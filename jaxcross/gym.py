@@ -66,6 +66,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from jaxcross import env as core
+from jaxcross.dynamics import PED_DRAWS
 from jaxcross.presets import make_params
 from jaxcross.types import (
     CAR_H,
@@ -204,7 +205,7 @@ def _reset_one(key, params, direction):
 def _draw_block(key):
     """The next ``DRAW_BLOCK`` pedestrian draws of a single env, and the key after them."""
     key, sub = jax.random.split(key)
-    return key, jax.random.uniform(sub, (DRAW_BLOCK,), jnp.result_type(float))
+    return key, jax.random.uniform(sub, (DRAW_BLOCK, PED_DRAWS), jnp.result_type(float))
 
 
 def _step_packed(state, action, draw, params):
@@ -231,8 +232,9 @@ def _vector_reset(keys, params, direction):
 def _vector_step(key, states, actions, params, direction):
     key, sub = jax.random.split(key)
     draws = jax.random.uniform(sub, (actions.shape[0], core.AUTO_RESET_DRAWS))
-    # draws[:, 1] picks the next episode's direction (≥ 0.5 → right→left); pin it if fixed.
-    draws = draws.at[:, 1].set(jnp.where(direction < 0, draws[:, 1], direction))
+    # This draw picks the next episode's direction (≥ 0.5 → right→left); pin it if fixed.
+    d = core.DIRECTION_DRAW
+    draws = draws.at[:, d].set(jnp.where(direction < 0, draws[:, d], direction))
     step = jax.vmap(core.step_auto_with_draws, in_axes=(0, 0, 0, None))
     return (key, *step(states, actions, draws, params))
 

@@ -17,7 +17,19 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcross.reward import POSITION_SCALE
-from jaxcross.types import CAR_H, CAR_START, CAR_W, GOAL_POINT, REWARD_KINDS, EnvParams
+from jaxcross.types import (
+    CAR_H,
+    CAR_START,
+    CAR_W,
+    GOAL_POINT,
+    HEADING_PED,
+    REFERENCE_PED,
+    REWARD_KINDS,
+    WALKER_FIELDS,
+    WALKER_PED,
+    WALKER_SIZE,
+    EnvParams,
+)
 
 THETAS = (-2, -1, 0, 1, 2)
 TERMS = ("speed", "position", "steering")
@@ -38,6 +50,10 @@ PAPER_COLLISION_MARGIN = 3.0
 PAPER_PED_SPEED = 2.0
 PAPER_PED_TURN = 0.1  # rad per step, at most
 PAPER_PED_MAX_HEADING = math.pi / 6  # the heading stays within ±30° of "up"
+
+
+_NO_WALKER = dict(heading_share=0.0, walker_low=np.zeros(WALKER_SIZE),
+                  walker_high=np.zeros(WALKER_SIZE), caution_share=0.0, ped_clamp=False)
 
 
 class Variant(NamedTuple):
@@ -161,10 +177,11 @@ def reference_params(exponents=(1.0, 1.0, 1.0), reward: str = "shaped") -> EnvPa
         clip_position=False,
         time_limit=np.full(2, REFERENCE_TIME_LIMIT),
         timeout_terminal=True,
-        ped_model=0,
+        ped_model=REFERENCE_PED,
         ped_speed=PAPER_PED_SPEED,
         ped_turn=0.0,
         ped_max_heading=0.0,
+        **_NO_WALKER,
     )
 
 
@@ -193,10 +210,11 @@ def paper_exponent_params(exponents, reward: str = "shaped") -> EnvParams:
         clip_position=True,
         time_limit=limits,
         timeout_terminal=False,
-        ped_model=1,
+        ped_model=HEADING_PED,
         ped_speed=PAPER_PED_SPEED,
         ped_turn=PAPER_PED_TURN,
         ped_max_heading=PAPER_PED_MAX_HEADING,
+        **_NO_WALKER,
     )
 
 
@@ -212,10 +230,81 @@ def paper_params(theta=(0, 0, 0), reward: str = "shaped") -> EnvParams:
     return paper_exponent_params(_theta_exponents(theta), reward)
 
 
-def make_params(preset: str = "paper", theta=(0, 0, 0), reward: str = "shaped") -> EnvParams:
-    """Params of a preset by name, for a θ triple."""
+def make_params(preset: str = "paper", theta=(0, 0, 0), reward: str = "shaped",
+                pedestrian: str | None = None) -> EnvParams:
+    """Params of a preset by name, for a θ triple, with the preset's own pedestrian or a named
+    one of ``PEDESTRIANS``."""
     if preset == "paper":
-        return paper_params(theta, reward)
-    if preset == "reference":
-        return reference_params(_theta_exponents(theta), reward)
-    raise ValueError(f"unknown preset {preset!r}; choose one of {PRESETS}")
+        params = paper_params(theta, reward)
+    elif preset == "reference":
+        params = reference_params(_theta_exponents(theta), reward)
+    else:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {PRESETS}")
+    return params if pedestrian is None else with_pedestrian(params, pedestrian)
+
+
+# --------------------------------------------------------------------------- pedestrians
+
+# Each named walker: ranges (low, high) of the style fields it sets; the others are 0. A
+# participant's keys give 2 px per axis per step; every walker here stays on screen (clamped).
+_STEADY = {"duty": (1.0, 1.0)}
+WALKERS: dict[str, dict] = {
+    "start-delay": {**_STEADY, "delay": (30.0, 200.0)},
+    "slow": {"duty": (0.25, 0.6)},
+    "pauses": {**_STEADY, "pause_rate": (0.01, 0.04), "pause_steps": (10.0, 60.0)},
+    "sidesteps": {"duty": (0.7, 1.0), "side_rate": (0.01, 0.03), "back_rate": (0.005, 0.02)},
+    "waits-at-kerb": {**_STEADY, "kerb_wait": (30.0, 200.0)},
+    "cautious": {"duty": (0.8, 1.0), "caution": (80.0, 250.0)},
+    "stays-on-screen": _STEADY,
+    # the mixture the zoo trains on: every behaviour above, in random combinations
+    "mixture": {"delay": (0.0, 150.0), "duty": (0.25, 1.0), "pause_rate": (0.0, 0.03),
+                "pause_steps": (5.0, 60.0), "side_rate": (0.0, 0.02), "back_rate": (0.0, 0.01),
+                "caution": (60.0, 250.0), "kerb_wait": (0.0, 120.0)},
+    # adversarial: stands at the kerb until the car is close, then dashes across
+    "darts": {**_STEADY, "dart": (20.0, 70.0)},
+}
+MIXTURE_HEADING_SHARE = 0.2  # of the mixture's episodes walked by the paper's pedestrian
+MIXTURE_CAUTION_SHARE = 0.5
+PEDESTRIANS = ("paper", *WALKERS)
+SUITE = ("paper", "start-delay", "slow", "pauses", "sidesteps", "waits-at-kerb", "cautious",
+         "stays-on-screen", "mixture")
+
+
+def with_pedestrian(params: EnvParams, name: str) -> EnvParams:
+    """``params`` with the named pedestrian: "paper" (the paper's steady 2 px/step walk that
+    leaves the screen, the paper preset's own) or one of ``WALKERS``."""
+    if name == "paper":
+        return params.replace(ped_model=jnp.asarray(HEADING_PED, jnp.int32),
+                              ped_speed=jnp.asarray(PAPER_PED_SPEED, params.ped_speed.dtype),
+                              ped_turn=jnp.asarray(PAPER_PED_TURN, params.ped_turn.dtype),
+                              ped_max_heading=jnp.asarray(PAPER_PED_MAX_HEADING,
+                                                          params.ped_max_heading.dtype),
+                              **_cast(_NO_WALKER, params))
+    if name not in WALKERS:
+        raise ValueError(f"unknown pedestrian {name!r}; choose one of {PEDESTRIANS}")
+    ranges = WALKERS[name]
+    mixture = name == "mixture"
+    caution = 1.0 if "caution" in ranges and not mixture else MIXTURE_CAUTION_SHARE * mixture
+    leaves = dict(walker_low=[ranges.get(f, (0.0, 0.0))[0] for f in WALKER_FIELDS],
+                  walker_high=[ranges.get(f, (0.0, 0.0))[1] for f in WALKER_FIELDS],
+                  heading_share=MIXTURE_HEADING_SHARE if mixture else 0.0,
+                  caution_share=caution, ped_clamp=True)
+    base = with_pedestrian(params, "paper")  # the mixture's heading episodes walk the paper's way
+    return base.replace(ped_model=jnp.asarray(WALKER_PED, jnp.int32), **_cast(leaves, params))
+
+
+def walker_params(params: EnvParams, style: dict, clamp: bool = True) -> EnvParams:
+    """``params`` with one fixed walker style (a dict of ``WALKER_FIELDS``; missing fields 0),
+    e.g. a simulated participant's."""
+    unknown = set(style) - set(WALKER_FIELDS)
+    if unknown:
+        raise ValueError(f"unknown walker fields {sorted(unknown)}; known: {WALKER_FIELDS}")
+    values = [float(style.get(f, 0.0)) for f in WALKER_FIELDS]
+    leaves = dict(walker_low=values, walker_high=values, heading_share=0.0,
+                  caution_share=1.0, ped_clamp=clamp)
+    return params.replace(ped_model=jnp.asarray(WALKER_PED, jnp.int32), **_cast(leaves, params))
+
+
+def _cast(leaves: dict, like: EnvParams) -> dict:
+    """Leaves as arrays of the dtypes ``like`` has for them."""
+    return {k: jnp.asarray(v, getattr(like, k).dtype) for k, v in leaves.items()}

@@ -55,7 +55,22 @@ ACTION_MOVES = np.concatenate(
 ).astype(np.int32)
 
 REWARD_KINDS = ("shaped", "fixed")
-PED_MODELS = ("reference", "heading")  # the original's rotation quirk, or the paper's 2 px walk
+# The original's rotation quirk, the paper's 2 px walk, or a participant-like walker (keys).
+PED_MODELS = ("reference", "heading", "walker")
+REFERENCE_PED, HEADING_PED, WALKER_PED = 0, 1, 2
+# A walker's style, drawn per episode between EnvParams.walker_low and walker_high (see
+# ``jaxcross.dynamics.walker_step``): steps standing at the spawn; share of steps with "up"
+# held; chance per step of starting a pause; mean pause length (steps); chance per step of
+# starting a sideways run; chance per step of a step back; waits at the kerb while the car's
+# centre is this close horizontally (0: never); a darting walker stands at the kerb until the
+# car is this close, then crosses at full speed (0: never); steps standing at the kerb on
+# arrival, whatever the car does.
+WALKER_FIELDS = ("delay", "duty", "pause_rate", "pause_steps", "side_rate", "back_rate",
+                 "caution", "dart", "kerb_wait")
+WALKER_SIZE = len(WALKER_FIELDS)
+KEY_STEP = 2.0  # px per held key per axis per step: the keyboard pedestrian's speed
+KERB_Y = 288  # the road's bottom edge: a walker at the kerb has its top in [KERB_Y, KERB_Y + 12)
+KERB_BAND = 12
 
 
 class Observation(NamedTuple):
@@ -76,6 +91,12 @@ class EnvState:
     ped_present: jax.Array  # bool[] False once the pedestrian has left the screen
     direction: jax.Array  # int32[] LEFT_TO_RIGHT or RIGHT_TO_LEFT
     time: jax.Array  # int32[] steps taken
+    ped_kind: jax.Array  # int32[] this episode's pedestrian model (index into PED_MODELS)
+    walker: jax.Array  # float[WALKER_SIZE] this episode's walker style (walker model only)
+    ped_pause: jax.Array  # int32[] steps left of the walker's current pause or kerb wait
+    ped_side: jax.Array  # int32[] signed steps left of its current sideways run
+    ped_kerb: jax.Array  # bool[] the walker has reached the kerb (its kerb wait is spent)
+    ped_go: jax.Array  # bool[] a darting walker has started its dash
 
 
 @struct.dataclass
@@ -100,6 +121,12 @@ class EnvParams:
     time_limit: jax.Array  # int32[2] per direction: the episode ends when time reaches it
     timeout_terminal: jax.Array  # bool[] a time-out is a termination (reference), else truncation
     ped_model: jax.Array  # int32[] index into PED_MODELS
+    heading_share: jax.Array  # float[] walker model: share of episodes walked by the heading
+    #                            model instead (a mixture of the paper's and participants' walks)
+    walker_low: jax.Array  # float[WALKER_SIZE] per-episode walker style: lower bounds
+    walker_high: jax.Array  # float[WALKER_SIZE] ... and upper bounds (uniform in between)
+    caution_share: jax.Array  # float[] share of walkers that are cautious at all
+    ped_clamp: jax.Array  # bool[] the walker stays on screen (the keyboard's clamp)
     ped_speed: jax.Array  # float[] px per step (heading model)
     ped_turn: jax.Array  # float[] max heading change per step, radians (heading model)
     ped_max_heading: jax.Array  # float[] bound on |heading| around "up", radians (heading model)
@@ -110,6 +137,8 @@ PARAM_LEAF_SHAPES = {
     "exponents": (3,),
     "goal_bonus": (2,),
     "time_limit": (2,),
+    "walker_low": (WALKER_SIZE,),
+    "walker_high": (WALKER_SIZE,),
 }
 
 
