@@ -13,10 +13,13 @@ per-trial mood term adds the between-aspect correlation real ratings have); the 
 (1–5) grows with how steady the drive looked; response times are log-normal. Nothing here
 knows which model drove: the rater judges behaviour, as a participant would.
 
-The pedestrian walking policy (:class:`Walker`) is what the participant's keys would do: wait a
-little, then walk up the crossing pressing "up" (2 px per frame) with a duty cycle, pauses and
-short sideways steps, and — for a cautious walker — stand at the kerb while the car is near.
-Its key presses are drawn before the trial (the caution rule runs inside the episode).
+The pedestrian's walking style (:class:`Walker`) is the env's own participant-like walker
+(``jaxcross.dynamics.walker_step``), described in its terms (``jaxcross.types.WALKER_FIELDS``):
+a start delay, a duty cycle on "up" (2 px per frame), pauses, short sideways runs and steps back,
+a wait on arriving at the kerb and — for a cautious walker — standing at the kerb while the car
+is near. The simulation steps the env with that style, so what the zoo is trained against is what
+it is evaluated against; a trial's randomness is the walker's per-step uniforms, drawn before
+the trial.
 
 Randomness: every draw is ``numpy.random.default_rng((seed, participant, trial, purpose))``, so a
 resumed simulated session does exactly what an uninterrupted one would.
@@ -31,8 +34,6 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 CAR_W, CAR_H, PED_W, PED_H = 60, 30, 16, 25
-PED_STEP = 2.0  # px per held key per frame, as the keyboard pedestrian
-ROAD_BOTTOM = 288  # the pedestrian walks up from y ≈ 408 and reaches the road at y = 288
 ASPECTS = ("speed", "position", "steering")
 _PURPOSE = {"walk": 0, "rate": 1}
 
@@ -95,27 +96,44 @@ def behaviour(car: Sequence, ped: Sequence, outcome: str, min_distance: float | 
 
 @dataclass(frozen=True)
 class Walker:
-    """A participant's way of walking the pedestrian with the keys."""
+    """A participant's way of walking the pedestrian with the keys: one style of the env's walker
+    (``jaxcross.types.WALKER_FIELDS``; see ``jaxcross.dynamics.walker_step``)."""
 
-    start_delay: int  # frames standing before the first step
-    duty: float  # share of walking frames with "up" held (speed = 2 px × duty per frame)
-    pause_rate: float  # chance per walking frame of starting a pause
-    pause_frames: int  # mean pause length, frames
-    sidestep_rate: float  # chance per frame of a short sideways step
-    caution_px: float  # waits at the kerb while the car is this close horizontally (0: never)
+    delay: float = 0.0  # steps standing at the spawn before the first step
+    duty: float = 1.0  # share of walking steps with "up" held (speed 2 px × duty per step)
+    pause_rate: float = 0.0  # chance per step of starting a pause
+    pause_steps: float = 0.0  # mean pause length, steps
+    side_rate: float = 0.0  # chance per step of starting a sideways run (3–11 steps)
+    back_rate: float = 0.0  # chance per step of a step back
+    caution: float = 0.0  # waits at the kerb while the car's centre is this close (0: never)
+    dart: float = 0.0  # stands at the kerb until the car is this close, then dashes (0: never)
+    kerb_wait: float = 0.0  # steps standing on arriving at the kerb
 
-    def moves(self, rng: np.random.Generator, horizon: int) -> np.ndarray:
-        """(horizon, 2) float32 px moves, one per frame (before any caution stop)."""
-        out = np.zeros((horizon, 2), np.float32)
-        walking = np.zeros(horizon, bool)
-        walking[self.start_delay:] = True
-        for t in np.flatnonzero(rng.random(horizon) < self.pause_rate):
-            walking[t:t + 1 + int(rng.geometric(1.0 / max(1, self.pause_frames)))] = False
-        out[:, 1] = np.where(walking & (rng.random(horizon) < self.duty), -PED_STEP, 0.0)
-        for t in np.flatnonzero(rng.random(horizon) < self.sidestep_rate):
-            if t >= self.start_delay:
-                out[t:t + int(rng.integers(3, 12)), 0] = PED_STEP * int(rng.choice((-1, 1)))
-        return out
+    def style(self) -> dict[str, float]:
+        """The style as a dict of the env's walker fields."""
+        return {k: float(v) for k, v in asdict(self).items()}
+
+    def vector(self) -> np.ndarray:
+        """The style as the env's walker vector, float[WALKER_SIZE] in ``WALKER_FIELDS`` order
+        (``EnvState.walker``)."""
+        from jaxcross.types import WALKER_FIELDS
+
+        return np.array([getattr(self, f) for f in WALKER_FIELDS], np.float32)
+
+    def params(self, base=None, clamp: bool = True):
+        """``base`` (default: the paper preset) with this style as its pedestrian: the env params
+        leaves of ``jaxcross.presets.walker_params``; clamped to the screen, as the keys are."""
+        from jaxcross.presets import paper_params, walker_params
+
+        return walker_params(paper_params() if base is None else base, self.style(), clamp)
+
+    def draws(self, rng: np.random.Generator, horizon: int) -> np.ndarray:
+        """The walker's randomness for one trial: float32[horizon, PED_DRAWS] uniforms in [0, 1),
+        one row per step (``jaxcross.env.step_with_draws``). Drawn in float32, so that none
+        rounds up to 1; the first k rows do not depend on ``horizon``."""
+        from jaxcross.dynamics import PED_DRAWS
+
+        return rng.random((horizon, PED_DRAWS), np.float32)
 
 
 @dataclass(frozen=True)
@@ -154,8 +172,9 @@ class SimulatedRater:
     def rng(self, trial: int, purpose: str) -> np.random.Generator:
         return np.random.default_rng((self.seed, self.index, trial, _PURPOSE[purpose]))
 
-    def walk(self, trial: int, horizon: int) -> np.ndarray:
-        return self.walker.moves(self.rng(trial, "walk"), horizon)
+    def walk_draws(self, trial: int, horizon: int) -> np.ndarray:
+        """The walker's per-step uniforms for trial ``trial`` (``Walker.draws``)."""
+        return self.walker.draws(self.rng(trial, "walk"), horizon)
 
     def rate(self, trial: int, b: Behaviour, snapped: bool) -> dict:
         """Ratings, AV likelihood and response times for trial ``trial`` seen as ``b``."""
@@ -194,12 +213,14 @@ def make_raters(n: int, seed: int = 0, prefix: str = "SIM") -> list[SimulatedRat
             av_bias=float(rng.normal(0.0, 0.5)),
         )
         walker = Walker(
-            start_delay=int(rng.integers(0, 60)),
+            delay=float(rng.integers(0, 60)),
             duty=float(rng.uniform(0.5, 1.0)),
             pause_rate=float(rng.uniform(0.0, 0.02)),
-            pause_frames=int(rng.integers(10, 60)),
-            sidestep_rate=float(rng.uniform(0.0, 0.01)),
-            caution_px=float(rng.choice([0.0, rng.uniform(60.0, 200.0)])),
+            pause_steps=float(rng.integers(10, 60)),
+            side_rate=float(rng.uniform(0.0, 0.01)),
+            back_rate=float(rng.choice([0.0, 0.0, 0.0, rng.uniform(0.0, 0.005)])),
+            caution=float(rng.choice([0.0, rng.uniform(60.0, 200.0)])),
+            kerb_wait=float(rng.choice([0.0, 0.0, 0.0, rng.integers(5, 60)])),
         )
         raters.append(SimulatedRater(f"{prefix}{i + 1:0{width}d}", i, seed, pref, walker))
     return raters

@@ -4,6 +4,8 @@
     python -m experiment replay --zoo runs/zoo1 --model fixed --pedestrian keyboard --overlay
     python -m experiment replay --drive H_l/traj_0            # a shipped human drive
     python -m experiment replay --zoo Z --model 2.0_1.0_1.0 --episodes 3 --save out.gif
+    python -m experiment replay --zoo Z --compare fixed 3.0_3.0_0.33 --seed 4 --save cmp.gif
+    python -m experiment replay --zoo Z --model fixed --walker darts    # a named pedestrian
 
 Live play runs at 60 fps paced by ``pygame.time.Clock``; ESC or closing the window stops.
 ``--save`` renders headless (SDL dummy driver, no window) one GIF frame per env step of every
@@ -14,6 +16,18 @@ are multiples of 10 ms, so a 60 fps replay is written at 20 ms a frame.
 Episode i uses seed ``--seed + i`` (pedestrian draws, spawn, softmax sampling); a random
 direction or colour is drawn from ``numpy.random.default_rng(--seed)``. ``--direction right`` is
 a car driving rightwards (left_to_right), ``left`` one driving leftwards (right_to_left).
+``--walker NAME`` gives the random pedestrian one of ``jaxcross.presets.PEDESTRIANS`` (default:
+the preset's own pedestrian).
+
+``--compare A B`` plays two zoo models on the same episodes, side by side in one frame
+(1280x504: two 640x480 panels under a 24 px label strip naming each model, with its step count
+while it runs and its outcome and step count once it ended; a finished panel freezes on its
+last frame while the other plays on). Both panels share the episode's seed, direction and
+colour, hence the pedestrian's spawn and its draws (common random numbers: the draws never depend
+on the car, so a pedestrian that ignores the car walks the same path in both panels, one that
+reacts to its own car gets the same draws). A saved pair of episodes of n_a and n_b steps gives
+``len(frame_indices(max(n_a, n_b), every))`` frames (no hold frames, as for one model); live,
+the window holds the final frame half a second as for one model.
 
 A zoo that is missing, foreign, corrupted or lacks the model is refused with one line
 ``error: ...`` on stderr and exit status 2.
@@ -27,6 +41,7 @@ import json
 import os
 import sys
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,8 +56,10 @@ DIRECTION_ALIASES = {"right": 0, "left_to_right": 0, "left": 1, "right_to_left":
 def configure(parser: argparse.ArgumentParser) -> None:
     src = parser.add_argument_group("what drives the car (one of)")
     src.add_argument("--zoo", help="a run folder, or a weights file with its JSON beside it")
-    src.add_argument("--model", default="1.0_1.0_1.0",
+    src.add_argument("--model", default=None,
                      help="model name in the zoo: 'fixed' or e.g. 1.0_1.0_1.0 (default)")
+    src.add_argument("--compare", nargs=2, metavar=("MODEL_A", "MODEL_B"),
+                     help="with --zoo: play two models side by side on the same episodes")
     src.add_argument("--drive", metavar="FILE_OR_NAME",
                      help="a drive file (plays its drives in turn) or the name of a shipped "
                           "human drive, e.g. H_l/traj_0")
@@ -52,6 +69,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="right = drives left->right, left = drives right->left")
     parser.add_argument("--pedestrian", choices=("random", "keyboard"), default=None,
                         help="random (default) or keyboard: arrows/WASD, 2 px per key")
+    parser.add_argument("--walker", metavar="NAME", default=None,
+                        help="the random pedestrian's model: a name of "
+                             "jaxcross.presets.PEDESTRIANS, e.g. paper, sidesteps, darts, "
+                             "mixture (default: the preset's own)")
     parser.add_argument("--policy", choices=("greedy", "softmax"), default="greedy",
                         help="greedy argmax, or the original study's softmax sampling")
     parser.add_argument("--episodes", type=int, default=1)
@@ -71,16 +92,22 @@ class ReplayError(Exception):
     """A one-line user error (bad zoo, unknown model, bad drive)."""
 
 
-def _load_model(zoo_path: str, name: str):
+DEFAULT_MODEL = "1.0_1.0_1.0"
+
+
+def _load_models(zoo_path: str, names) -> list[tuple]:
+    """``(network, info)`` of each named model of one zoo (loaded once)."""
     from jaxcross import zoo as zoo_mod  # numpy-only loader
 
     try:
         zoo = zoo_mod.load(zoo_path)
-        network = zoo.model(name)
-        info = zoo.info(name)
+        return [(zoo.model(name), zoo.info(name)) for name in names]
     except zoo_mod.ZooError as e:
         raise ReplayError(str(e)) from None
-    return network, info
+
+
+def _load_model(zoo_path: str, name: str):
+    return _load_models(zoo_path, [name])[0]
 
 
 def _load_drives(spec: str):
@@ -98,39 +125,77 @@ def frame_indices(n_steps: int, every: int = 1) -> list[int]:
     return keep if keep[-1] == n_steps else [*keep, n_steps]
 
 
-def plan(args) -> list[Callable]:
-    """Zero-argument factories building each episode's LiveEpisode (imports JAX lazily)."""
-    from experiment import live
-    from jaxcross.presets import make_params
+def _check(args) -> None:
+    from jaxcross.presets import PEDESTRIANS
 
     if args.episodes < 1:
         raise ReplayError("--episodes must be at least 1")
     if (args.zoo is None) == (args.drive is None):
-        raise ReplayError("give either --zoo (with --model) or --drive")
+        raise ReplayError("give either --zoo (with --model or --compare) or --drive")
+    if args.compare is not None and (args.zoo is None or args.model is not None):
+        raise ReplayError("--compare plays two models of a --zoo, in place of --model")
+    if args.walker is not None:
+        if args.walker not in PEDESTRIANS:
+            raise ReplayError(f"unknown pedestrian {args.walker!r} for --walker; choose one of "
+                              f"{', '.join(PEDESTRIANS)}")
+        if args.pedestrian == "keyboard":
+            raise ReplayError("--walker names the random pedestrian; it has no keyboard one")
+
+
+def _model_params(info, args):
+    """The env params a zoo model plays in: its reward, the preset, the chosen pedestrian."""
+    from jaxcross.presets import make_params
+
+    preset = args.preset or "paper"
+    if info.reward == "fixed" or info.theta is None:
+        return make_params(preset, (0, 0, 0), "fixed", pedestrian=args.walker)
+    return make_params(preset, info.theta, "shaped", pedestrian=args.walker)
+
+
+def _episode_setups(args) -> list[tuple[int, int, str]]:
+    """``(seed, direction, colour)`` of each episode, the same for one model or a comparison."""
     choose = np.random.default_rng(args.seed)
+    setups = []
+    for i in range(args.episodes):
+        direction = (int(choose.integers(2)) if args.direction == "random"
+                     else DIRECTION_ALIASES[args.direction])
+        colour = args.colour or CAR_COLOURS[int(choose.integers(len(CAR_COLOURS)))]
+        setups.append((args.seed + i, direction, colour))
+    return setups
+
+
+def _model_episode(args, network, info, params, seed, direction, colour):
+    """One model's LiveEpisode (the same for a single replay and each panel of a comparison)."""
+    from experiment import live
+
+    label = {"model": info.name, "theta": info.theta, "policy": args.policy}
+    return live.LiveEpisode(
+        params, live.ModelDriver(network, args.policy, seed, info.name),
+        args.pedestrian or "random", colour, direction, seed,
+        overlay=label if args.overlay else None)
+
+
+def plan(args) -> list[Callable]:
+    """Zero-argument factories building each episode's LiveEpisode — a :class:`PairEpisode`
+    of two with ``--compare`` (imports JAX lazily)."""
+    from experiment import live
+    from jaxcross.presets import make_params
+
+    _check(args)
     factories = []
     if args.zoo is not None:
-        network, info = _load_model(args.zoo, args.model)
-        preset = args.preset or "paper"
-        if info.reward == "fixed" or info.theta is None:
-            params = make_params(preset, (0, 0, 0), "fixed")
-        else:
-            params = make_params(preset, info.theta, "shaped")
-        label = {"model": info.name, "theta": info.theta, "policy": args.policy}
-        for i in range(args.episodes):
-            seed = args.seed + i
-            direction = (int(choose.integers(2)) if args.direction == "random"
-                         else DIRECTION_ALIASES[args.direction])
-            colour = args.colour or CAR_COLOURS[int(choose.integers(len(CAR_COLOURS)))]
+        names = args.compare or [args.model or DEFAULT_MODEL]
+        models = [(net, info, _model_params(info, args))
+                  for net, info in _load_models(args.zoo, names)]
+        for setup in _episode_setups(args):
 
-            def make(seed=seed, direction=direction, colour=colour):
-                return live.LiveEpisode(
-                    params, live.ModelDriver(network, args.policy, seed, info.name),
-                    args.pedestrian or "random", colour, direction, seed,
-                    overlay=label if args.overlay else None)
+            def make(setup=setup):
+                sides = [_model_episode(args, *model, *setup) for model in models]
+                return sides[0] if len(sides) == 1 else PairEpisode(
+                    *sides, labels=[_panel_label(info) for _, info, _ in models])
 
             factories.append(make)
-        live.warm_up(params)
+        live.warm_up(models[0][2])
         return factories
     try:
         chosen = _load_drives(args.drive)
@@ -140,7 +205,7 @@ def plan(args) -> list[Callable]:
         raise ReplayError(f"{args.drive} holds no drives")
     for i in range(args.episodes):
         d = chosen[i % len(chosen)]
-        params = make_params(args.preset or d.preset)
+        params = make_params(args.preset or d.preset, pedestrian=args.walker)
         if args.pedestrian == "keyboard":
             ped = "keyboard"
         elif d.pedestrian == "keyboard" and args.pedestrian is None:
@@ -158,35 +223,189 @@ def plan(args) -> list[Callable]:
     return factories
 
 
-def _palette_image(first_frames: list[np.ndarray]):
+# ----------------------------------------------------------------------------- side by side
+
+STRIP_H = 24  # the label strip above the two panels
+STRIP_RGB = (22, 24, 28)  # strip background, also the 1 px frame around each panel
+LABEL_RGB = (240, 240, 240)
+DIVIDER_RGB = (60, 62, 68)
+STATUS_RGB = {"goal": (110, 220, 120), "collision": (255, 96, 88), "timeout": (240, 190, 60),
+              "end_of_drive": (170, 170, 176), "aborted": (170, 170, 176), None: (170, 170, 176)}
+OUTCOME_TEXT = {"goal": "goal", "collision": "collision", "timeout": "time-out",
+                "end_of_drive": "end of drive", "aborted": "aborted"}
+
+
+def _panel_label(info) -> str:
+    return info.name if info.theta is None else f"{info.name}  \u03b8={info.theta}"
+
+
+def status_text(trajectory, t: int) -> str:
+    """A panel's status: its step while it runs, ``"<outcome> at step n"`` once it ended."""
+    if trajectory.outcome is None:
+        return f"step {t}"
+    return f"{OUTCOME_TEXT.get(trajectory.outcome, trajectory.outcome)} at step {trajectory.steps}"
+
+
+@dataclass(frozen=True)
+class PairScene:
+    """What a side-by-side frame shows: two scenes, their labels and statuses."""
+
+    scenes: tuple  # two jaxcross.render.Scene
+    labels: tuple[str, str]
+    statuses: tuple[str, str]
+    outcomes: tuple[str | None, str | None]
+
+
+class PairEpisode:
+    """Two LiveEpisodes of the same seed, direction and colour stepped together; quacks like a
+    LiveEpisode (``scene``, ``tick``, ``t``, ``done``, ``trajectory``), so the single-model GIF
+    writer and ``live.run_window`` play it unchanged. A finished side stops stepping (its scene
+    stays its last) while the other plays on; ``t`` counts the pair's steps, the longer side's."""
+
+    def __init__(self, left, right, labels=("A", "B")):
+        self.sides = (left, right)
+        self.labels = tuple(labels)
+
+    @property
+    def t(self) -> int:
+        return max(e.t for e in self.sides)
+
+    @property
+    def done(self) -> bool:
+        return all(e.done for e in self.sides)
+
+    @property
+    def trajectory(self) -> tuple:
+        return tuple(e.trajectory for e in self.sides)
+
+    def scene(self) -> PairScene:
+        return PairScene(tuple(e.scene() for e in self.sides), self.labels,
+                         tuple(status_text(e.trajectory, e.t) for e in self.sides),
+                         tuple(e.trajectory.outcome for e in self.sides))
+
+    def tick(self, keys_held=()) -> tuple[PairScene, bool]:
+        keys_held = frozenset(keys_held)
+        for e in self.sides:
+            if not e.done:
+                e.tick(keys_held)  # the same keys: a keyboard pedestrian walks both panels
+        return self.scene(), self.done
+
+    def _finish(self, outcome: str):
+        for e in self.sides:
+            if not e.done:
+                e._finish(outcome)
+        return self.scene(), True
+
+
+class PairRenderer:
+    """Draws a :class:`PairScene`: each panel with the single-model :class:`Renderer` (so the
+    panels are exactly what one replay shows), framed by 1 px, side by side under a label strip.
+
+    Offers what ``live.run_window`` and :func:`save_gif` use of a Renderer: ``draw(window,
+    scene)`` (re-opens the window at :attr:`size` if it is not that size yet), ``to_array``,
+    ``size``; and for the GIF writer the colours its palette must hold exactly and the pixel
+    (in the strip) to nudge when two frames are equal."""
+
+    def __init__(self, renderer=None, scaled: bool = False):
+        import pygame
+
+        from jaxcross.render import WORLD_SIZE, Renderer
+
+        self.renderer = renderer or Renderer()
+        self.world = WORLD_SIZE
+        self.size = (2 * WORLD_SIZE[0], WORLD_SIZE[1] + STRIP_H)
+        self.scaled = scaled
+        self.nudge_pixel = (0, -1)  # top right: in the strip, never in a panel
+        text = [LABEL_RGB, *dict.fromkeys(STATUS_RGB.values())]
+        half = [tuple((a + b) // 2 for a, b in zip(c, STRIP_RGB, strict=True)) for c in text]
+        self.palette_extra = [STRIP_RGB, DIVIDER_RGB, *text, *half]
+        self._frame = pygame.Surface(self.size)
+        self._panel = pygame.Surface(WORLD_SIZE)
+        self._font = None
+
+    def _window(self, surface):
+        import pygame
+
+        if surface.get_size() == self.size or surface is not pygame.display.get_surface():
+            return surface
+        try:  # live.run_window opened a one-panel window: make it two panels wide
+            return pygame.display.set_mode(self.size, pygame.SCALED if self.scaled else 0)
+        except pygame.error:  # SCALED cannot always re-create its renderer
+            return pygame.display.set_mode(self.size)
+
+    def draw(self, surface, scene: PairScene) -> None:
+        import pygame
+
+        surface = self._window(surface)
+        if surface.get_size() != self.size:
+            raise ValueError(f"draw needs a {self.size} surface, got {surface.get_size()}")
+        if self._font is None:
+            if not pygame.font.get_init():
+                pygame.font.init()
+            self._font = pygame.font.Font(None, 22)
+        w, h = self.world
+        surface.fill(STRIP_RGB, (0, 0, self.size[0], STRIP_H))
+        for i, (panel, label, status, outcome) in enumerate(
+                zip(scene.scenes, scene.labels, scene.statuses, scene.outcomes, strict=True)):
+            x = i * w
+            self.renderer.draw(self._panel, panel)
+            surface.blit(self._panel, (x, STRIP_H))
+            pygame.draw.rect(surface, STRIP_RGB, (x, STRIP_H, w, h), 1)
+            top = (STRIP_H - self._font.get_height()) // 2 + 1
+            surface.blit(self._font.render(label, True, LABEL_RGB, STRIP_RGB), (x + 8, top))
+            text = self._font.render(status, True, STATUS_RGB.get(outcome, LABEL_RGB),
+                                     STRIP_RGB)
+            surface.blit(text, (x + w - 8 - text.get_width(), top))
+        surface.fill(DIVIDER_RGB, (w - 1, 0, 2, STRIP_H))  # divider between the labels
+
+    def to_array(self, scene: PairScene) -> np.ndarray:
+        import pygame
+
+        self.draw(self._frame, scene)
+        data = bytearray(pygame.image.tobytes(self._frame, "RGB"))
+        return np.frombuffer(data, np.uint8).reshape(self.size[1], self.size[0], 3)
+
+
+# ----------------------------------------------------------------------------- GIF
+
+
+def _palette_image(first_frames: list[np.ndarray], extra=()):
     from PIL import Image
 
     from jaxcross.render import CAR_RGB
 
-    # 240 colours fitted to the scenes, plus every car body colour exactly (median cut alone
-    # turns a white car cream: it is a small part of the picture).
+    # 240 colours fitted to the scenes (less the ``extra`` ones kept exactly), plus every car
+    # body colour exactly (median cut alone turns a white car cream: it is a small part of the
+    # picture).
+    extra = [tuple(c) for c in extra]
     stacked = Image.fromarray(np.concatenate(first_frames, axis=0))
-    fitted = stacked.quantize(240, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    n_fitted = 240 - len(extra)
+    fitted = stacked.quantize(n_fitted, method=Image.Quantize.MEDIANCUT,
+                              dither=Image.Dither.NONE)
     cars = [c for rgb in CAR_RGB.values() for c in (rgb, tuple(int(v * 0.8) for v in rgb))]
-    palette = fitted.getpalette()[: 240 * 3] + [v for c in cars for v in c]
+    fitted_palette = fitted.getpalette()[: n_fitted * 3]
+    fitted_palette += [0] * (n_fitted * 3 - len(fitted_palette))  # fewer colours than asked
+    palette = fitted_palette + [v for c in [*extra, *cars] for v in c]
     target = Image.new("P", (1, 1))
     target.putpalette(palette)
     return target
 
 
-def _nudge(p_frame: np.ndarray, palette: np.ndarray) -> None:
-    """Change one corner pixel to the nearest different colour: Pillow drops repeated frames,
-    and the frame count must stay one per kept step."""
-    idx = int(p_frame[-1, -1])
+def _nudge(p_frame: np.ndarray, palette: np.ndarray, at=(-1, -1)) -> None:
+    """Change one pixel (the bottom-right corner by default) to the nearest different colour:
+    Pillow drops repeated frames, and the frame count must stay one per kept step."""
+    idx = int(p_frame[at])
     d = ((palette.astype(int) - palette[idx].astype(int)) ** 2).sum(1)
     d[(palette == palette[idx]).all(1)] = 1 << 30
-    p_frame[-1, -1] = int(np.argmin(d))
+    p_frame[at] = int(np.argmin(d))
 
 
-def save_gif(path, factories, every: int = 1, fps: int = 60):
+def save_gif(path, factories, every: int = 1, fps: int = 60, renderer=None):
     """Render the episodes headless into an animated GIF at ``path`` (written atomically).
 
-    Returns ``(n_frames, trajectories)``; n_frames = sum of len(frame_indices(steps, every)).
+    ``renderer``: a :class:`jaxcross.render.Renderer` (default) or a :class:`PairRenderer` for
+    :class:`PairEpisode` factories. Returns ``(n_frames, trajectories)``; n_frames = sum of
+    len(frame_indices(steps, every)), steps being a pair's longer episode.
     """
     os.environ["SDL_VIDEODRIVER"] = "dummy"  # never a window for a file
     from PIL import Image
@@ -195,10 +414,12 @@ def save_gif(path, factories, every: int = 1, fps: int = 60):
 
     if every < 1:
         raise ReplayError("--every must be at least 1")
-    renderer = Renderer()
+    renderer = renderer or Renderer()
     episodes = [make() for make in factories]
-    pal_img = _palette_image([renderer.to_array(e.scene()) for e in episodes])
+    pal_img = _palette_image([renderer.to_array(e.scene()) for e in episodes],
+                             getattr(renderer, "palette_extra", ()))
     palette = np.array(pal_img.getpalette()[: 256 * 3], np.uint8).reshape(-1, 3)
+    nudge_at = getattr(renderer, "nudge_pixel", (-1, -1))
     count = [0]
 
     def frames() -> Iterator[Image.Image]:
@@ -212,7 +433,7 @@ def save_gif(path, factories, every: int = 1, fps: int = 60):
                     rgb = Image.fromarray(renderer.to_array(scene))
                     p = np.asarray(rgb.quantize(palette=pal_img, dither=Image.Dither.NONE)).copy()
                     if previous is not None and np.array_equal(p, previous):
-                        _nudge(p, palette)
+                        _nudge(p, palette, nudge_at)
                     previous = p
                     img = Image.fromarray(p, "P")
                     img.putpalette(palette.tobytes())
@@ -233,28 +454,50 @@ def save_gif(path, factories, every: int = 1, fps: int = 60):
     return count[0], [e.trajectory for e in episodes]
 
 
-def _write_trajectories(path, trajectories) -> None:
-    Path(path).write_text(json.dumps([t.to_json() for t in trajectories]) + "\n")
+def _write_trajectories(path, trajectories, models=None) -> None:
+    """One JSON list of episodes; a comparison's pairs flattened (A, B, A, B, ...) with a
+    ``"model"`` key each."""
+    if models is None:
+        rows = [t.to_json() for t in trajectories]
+    else:
+        rows = [{"model": m, **t.to_json()} for pair in trajectories
+                for m, t in zip(models, pair, strict=True)]
+    Path(path).write_text(json.dumps(rows) + "\n")
+
+
+def _describe(t) -> str:
+    return f"{t.outcome} at step {t.steps}"
 
 
 def main(args) -> int:
     if args.save:
         os.environ["SDL_VIDEODRIVER"] = "dummy"
+    compare = args.compare
     try:
         factories = plan(args)
+        renderer = PairRenderer(scaled=args.scaled) if compare else None
         if args.save:
-            n, trajectories = save_gif(args.save, factories, args.every)
-            outcomes = ", ".join(f"{t.direction}: {t.outcome} at step {t.steps}"
-                                 for t in trajectories)
-            print(f"wrote {args.save}: {n} frames, {len(trajectories)} episodes ({outcomes})")
+            n, trajectories = save_gif(args.save, factories, args.every, renderer=renderer)
         else:
             from experiment import live
 
-            trajectories = live.run_window(factories, scaled=args.scaled)
+            trajectories = live.run_window(factories, scaled=args.scaled, renderer=renderer)
+        if compare:
+            outcomes = [f"{pair[0].direction}: " + ", ".join(
+                f"{m} {_describe(t)}" for m, t in zip(compare, pair, strict=True))
+                for pair in trajectories]
+        else:
+            outcomes = [f"{t.direction}: {_describe(t)}" for t in trajectories]
+        if args.save:
+            print(f"wrote {args.save}: {n} frames, {len(trajectories)} episodes "
+                  f"({'; '.join(outcomes) if compare else ', '.join(outcomes)})")
+        elif compare:
+            print("\n".join(outcomes))
+        else:
             for t in trajectories:
                 print(f"{t.direction}: {t.outcome} after {t.steps} steps")
         if args.trajectories:
-            _write_trajectories(args.trajectories, trajectories)
+            _write_trajectories(args.trajectories, trajectories, compare)
     except ReplayError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

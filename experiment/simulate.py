@@ -6,11 +6,11 @@ Each simulated participant (``experiment.raters``) runs the real session logic
 (``experiment.session``: Algorithm 1) and writes the real files (``experiment.storage``: the same
 ``session.json``, ``trials.csv`` and trajectories as a lab session, resumable the same way). The
 trials of all participants that are due run together: one jitted, vmapped ``lax.scan`` over the
-env's own ``step_with_pedestrian`` steps every participant's current trial at once, the car
-driven by that trial's zoo model (greedy, the same weights in float32) or by a human recording,
-the pedestrian by the participant's walking policy (2 px key moves, clamped to the screen, as the
-live loop does). Then each participant rates their trial from its trajectory, and Algorithm 1
-picks their next model.
+env's own ``step_with_draws`` steps every participant's current trial at once, the car driven by
+that trial's zoo model (greedy, the same weights in float32) or by a human recording, the
+pedestrian by the env's walker (``jaxcross.dynamics.walker_step``) in the participant's walking
+style, clamped to the screen as the keys are, with the participant's per-trial draws. Then
+each participant rates their trial from its trajectory, and Algorithm 1 picks their next model.
 
 At the end a summary says whether Algorithm 1 moved toward the raters' hidden preferences: each
 rater's preferred θ* is the variant whose behaviour they would rate best (from a calibration run
@@ -63,22 +63,27 @@ class BatchRunner:
     """Runs one trial per row for a fixed number of rows, all in one jitted call.
 
     Models: every zoo model in stack order; params: one per zoo model (its θ / reward, the
-    preset, the step cap), plus the linear shaped params used by human-driven rows."""
+    preset, the step cap), plus the linear shaped params used by human-driven rows, all with the
+    env's walker as pedestrian (clamped to the screen); each row walks in its own style
+    (``experiment.raters.Walker.vector``) with its own per-step draws (``Walker.draws``)."""
 
     def __init__(self, zoo, preset: str = "paper", max_steps: int | None = None, drives=()):
         import jax
         import jax.numpy as jnp
 
-        from jaxcross.presets import make_params
+        from jaxcross.presets import make_params, walker_params
         from jaxcross.types import stack_params
 
         self.zoo = zoo
         self.index = {name: i for i, name in enumerate(zoo.names)}
+        def walking(p):  # the walker's leaves; each row sets its own style in _prepare_rows
+            return walker_params(cap_steps(p, max_steps), {}, clamp=True)
+
         params = []
         for m in zoo.models:
             reward = "fixed" if m.reward == "fixed" else "shaped"
-            params.append(cap_steps(make_params(preset, m.theta or LINEAR, reward), max_steps))
-        params.append(cap_steps(make_params(preset, LINEAR, "shaped"), max_steps))
+            params.append(walking(make_params(preset, m.theta or LINEAR, reward)))
+        params.append(walking(make_params(preset, LINEAR, "shaped")))
         self.human_params = len(params) - 1
         self.params = stack_params(params)
         self.horizon = int(np.max(np.asarray(self.params.time_limit)))
@@ -100,33 +105,35 @@ class BatchRunner:
         self._chunk = jax.jit(self._run_chunk)
 
     def _prepare_rows(self, weights, all_params, drive_table, drive_lengths, model_idx,
-                      param_idx, direction, drive_idx):
-        """Per-row weights, params, recording and initial state (keyboard spawn)."""
+                      param_idx, direction, drive_idx, style):
+        """Per-row weights, params (with the row's walker style), recording and initial state
+        (the walker at the keyboard spawn)."""
         import jax
         import jax.numpy as jnp
 
         from jaxcross import env
+        from jaxcross.types import WALKER_PED
 
-        def one(m, p, d, di):
-            layers = tuple((w[m], b[m]) for w, b in weights)
+        def one(m, p, d, di, w):
+            layers = tuple((wt[m], b[m]) for wt, b in weights)
             params = jax.tree.map(lambda x: x[p], all_params)
-            state = env.initial_state(d, jnp.asarray(env.KEYBOARD_SPAWN, jnp.float32), params)
+            w = w.astype(params.walker_low.dtype)
+            params = params.replace(walker_low=w, walker_high=w)  # = walker_params(., style)
+            state = env.initial_state(d, jnp.asarray(env.KEYBOARD_SPAWN), params,
+                                      kind=WALKER_PED, walker=w)
             carry = (state, env.observe(state), jnp.array(False), jnp.array(2, jnp.int32))
             return layers, params, drive_table[di], drive_lengths[di], carry
 
-        return jax.vmap(one)(model_idx, param_idx, direction, drive_idx)
+        return jax.vmap(one)(model_idx, param_idx, direction, drive_idx, style)
 
-    def _run_chunk(self, rows, carry, t0, use_rec, moves, caution, shift, scale):
+    def _run_chunk(self, rows, carry, t0, use_rec, draws, shift, scale):
         """``CHUNK`` env steps of every row from step ``t0``: (carry, per-step records)."""
         import jax
         import jax.numpy as jnp
 
         from jaxcross import dqn, env
-        from jaxcross.types import PED_H, PED_W, SCREEN_H, SCREEN_W
 
-        bound = jnp.array([SCREEN_W - PED_W, SCREEN_H - PED_H], jnp.float32)
-
-        def one(row, carry, rec_on, mv, cau):
+        def one(row, carry, rec_on, dr):
             layers, params, rec, rec_len = row
 
             def body(carry, t):
@@ -139,14 +146,8 @@ class BatchRunner:
                 action = jnp.where(rec_on, rec[jnp.minimum(t, rec.shape[0] - 1)],
                                    dqn.masked_argmax(x, obs.action_mask))
                 out_of_drive = rec_on & (t >= rec_len)
-                car_cx, ped_cx = state.car[0] + 30.0, state.ped[0] + PED_W / 2
-                at_kerb = (state.ped[1] >= raters_mod.ROAD_BOTTOM) & (
-                    state.ped[1] < raters_mod.ROAD_BOTTOM + 12)
-                wait = (cau > 0) & at_kerb & (jnp.abs(car_cx - ped_cx) < cau)
-                want = jnp.where(wait, 0.0, mv[jnp.minimum(t, mv.shape[0] - 1)])
-                move = jnp.clip(state.ped + want, 0.0, bound) - state.ped
-                obs2, state2, _, term, trunc, info = env.step_with_pedestrian(
-                    state, action, move, params)
+                obs2, state2, _, term, trunc, info = env.step_with_draws(
+                    state, action, dr[jnp.minimum(t, dr.shape[0] - 1)], params)
                 live = ~done & ~out_of_drive
                 ended = live & (term | trunc)
                 code = jnp.where(info["collision"], 1, jnp.where(info["goal"], 0, 2))
@@ -159,13 +160,18 @@ class BatchRunner:
 
             return jax.lax.scan(body, carry, t0 + jnp.arange(CHUNK))
 
-        return jax.vmap(one)(rows, carry, use_rec, moves, caution)
+        return jax.vmap(one)(rows, carry, use_rec, draws)
 
-    def run(self, plans: list[TrialPlan | None], moves: np.ndarray, caution: np.ndarray
+    def run(self, plans: list[TrialPlan | None], styles: np.ndarray, draws: np.ndarray
             ) -> list[dict | None]:
-        """One trajectory dict per plan (None rows are padding and return None)."""
+        """One trajectory dict per plan (None rows are padding and return None).
+
+        ``styles``: float[rows, WALKER_SIZE], each row's walker (``Walker.vector``); ``draws``:
+        float[rows, ≥ horizon, PED_DRAWS], each row's per-step walker uniforms
+        (``Walker.draws``)."""
+        from jaxcross.dynamics import PED_DRAWS
         from jaxcross.env import KEYBOARD_SPAWN
-        from jaxcross.types import CAR_START
+        from jaxcross.types import CAR_START, WALKER_SIZE
 
         n = len(plans)
         model_idx = np.zeros(n, np.int32)
@@ -182,13 +188,20 @@ class BatchRunner:
                 param_idx[i] = self.human_params
             else:
                 model_idx[i] = param_idx[i] = self.index[plan.model]
+        styles = np.asarray(styles, np.float32)
+        draws = np.asarray(draws, np.float32)
+        if styles.shape != (n, WALKER_SIZE):
+            raise ValueError(f"styles must have shape ({n}, {WALKER_SIZE}), got {styles.shape}")
+        if draws.ndim != 3 or draws.shape[0] != n or draws.shape[1] < self.horizon or \
+                draws.shape[2] != PED_DRAWS:
+            raise ValueError(f"draws must have shape ({n}, >= {self.horizon}, {PED_DRAWS}), "
+                             f"got {draws.shape}")
         rows = self._prepare(self.weights, self.params, self.drive_table, self.drive_lengths,
-                             model_idx, param_idx, direction, drive_idx)
+                             model_idx, param_idx, direction, drive_idx, styles)
         *rows, carry = rows
-        moves, caution = moves.astype(np.float32), caution.astype(np.float32)
         pieces = []
         for t0 in range(0, self.horizon, CHUNK):  # stop early once every row has ended
-            carry, ys = self._chunk(tuple(rows), carry, np.int32(t0), use_rec, moves, caution,
+            carry, ys = self._chunk(tuple(rows), carry, np.int32(t0), use_rec, draws,
                                     self.shift, self.scale)
             pieces.append(ys)
             if bool(np.all(np.asarray(carry[2]))):
@@ -203,7 +216,7 @@ class BatchRunner:
                 continue
             steps = int(live[i].sum())
             car_xy = np.concatenate([CAR_START[direction[i]][None], car[i, :steps]]).astype(int)
-            ped_xy = np.concatenate([np.asarray(KEYBOARD_SPAWN, np.float32)[None],
+            ped_xy = np.concatenate([np.asarray(KEYBOARD_SPAWN, ped.dtype)[None],
                                      ped[i, :steps, :2]])
             present = np.concatenate([[True], ped[i, :steps, 2] > 0])
             ped_list = _numbers(ped_xy)
@@ -237,15 +250,16 @@ def preferred_thetas(runner: BatchRunner, raters, seed: int) -> dict[str, tuple[
 
     grid = variant_grid()
     walkers = raters_mod.make_raters(4, seed=seed + 7_777)
-    plans, moves, caution = [], [], []
+    styles = [w.walker.vector() for w in walkers]
+    draws = [w.walk_draws(0, runner.horizon) for w in walkers]
+    plans, rows = [], []
     for v in grid:
         for d in DIRECTIONS:
-            for w in walkers:
+            for k in range(len(walkers)):
                 plans.append(TrialPlan(1, 1, 1, "adaptive", theta_name(v.theta), v.theta, d,
                                        "blue"))
-                moves.append(w.walk(0, runner.horizon))
-                caution.append(w.walker.caution_px)
-    trajectories = runner.run(plans, np.stack(moves), np.asarray(caution))
+                rows.append(k)
+    trajectories = runner.run(plans, np.stack(styles)[rows], np.stack(draws)[rows])
     per_variant: list[list[raters_mod.Behaviour]] = [[] for _ in grid]
     per = len(DIRECTIONS) * len(walkers)
     for j, tr in enumerate(trajectories):
@@ -268,6 +282,7 @@ def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = N
              log=print) -> dict:
     """Run (or resume) ``n`` simulated sessions into ``out``; returns the summary dict."""
     from experiment.drives import default_human_drives
+    from jaxcross.dynamics import PED_DRAWS
     from jaxcross.zoo import load
 
     t0 = time.perf_counter()
@@ -300,6 +315,7 @@ def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = N
     runner = BatchRunner(zoo, probe.preset, probe.max_steps, drives)
     t_setup = time.perf_counter() - t0
     by_name = {r.participant: r for r in raters}
+    styles = np.stack([r.walker.vector() for r in raters])
     clock = {p: datetime.now(UTC) for p in sessions}
     try:
         while True:
@@ -307,16 +323,14 @@ def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = N
             if not due:
                 break
             plans: list[TrialPlan | None] = [None] * len(raters)
-            moves = np.zeros((len(raters), runner.horizon, 2), np.float32)
-            caution = np.zeros(len(raters), np.float32)
+            draws = np.zeros((len(raters), runner.horizon, PED_DRAWS), np.float32)
             for p in due:
                 r = by_name[p]
                 plan = sessions[p].next_plan()
                 plans[r.index] = plan
-                moves[r.index] = r.walk(plan.trial, runner.horizon)
-                caution[r.index] = r.walker.caution_px
-            for p, tr in zip([r.participant for r in raters], runner.run(plans, moves, caution),
-                             strict=True):
+                draws[r.index] = r.walk_draws(plan.trial, runner.horizon)
+            for p, tr in zip([r.participant for r in raters],
+                             runner.run(plans, styles, draws), strict=True):
                 if tr is None:
                     continue
                 _finish_trial(by_name[p], sessions[p], stores[p], plans[by_name[p].index], tr,

@@ -28,6 +28,11 @@ class TrainConfig:
 
     preset: str = "paper"
     """Environment preset: "paper" (default) or "reference" (the original simulator)."""
+    pedestrian: str = "mixture"
+    """Pedestrian trained against: "mixture" (default: per episode, a participant-like walker of
+    random style — start delay, slow, pauses, sidesteps, kerb waits, caution, staying on
+    screen — or the paper's steady walk), "preset" (the preset's own), or any name of
+    jaxcross.presets.PEDESTRIANS."""
     seed: int = 0
     """Master seed: every key of the run derives from it."""
     seeds_per_variant: int = 1
@@ -42,10 +47,14 @@ class TrainConfig:
     """Minibatch size in phase 1."""
     base_updates: int = 2
     """Gradient updates per iteration in phase 1 (replay ratio = updates / envs)."""
-    finetune_iterations: int = 9_000
+    finetune_iterations: int = 40_000
     """Phase 2 iterations."""
-    finetune_envs: int = 16
-    """Parallel envs per model in phase 2."""
+    finetune_groups: int = 2
+    """Phase 2 trains the variants as heads of multi-head networks, one shared torso per group
+    (variants split evenly, in grid order); every transition of a group trains all its heads,
+    each on its own reward. Groups are the axis sharded over devices."""
+    finetune_envs: int = 64
+    """Parallel envs per group in phase 2 (each env drives with one head, drawn per episode)."""
     finetune_batch: int = 256
     """Minibatch size in phase 2."""
     finetune_updates: int = 1
@@ -53,7 +62,7 @@ class TrainConfig:
     finetune_warmup: int = 1_000
     """Phase 2 iterations of data collection before the first update. A fresh buffer that
     holds only the first steps of episodes makes the network forget the crossing."""
-    buffer_size: int = 65_536
+    buffer_size: int = 131_072
     """Replay capacity per model (each phase starts with fresh, empty buffers)."""
     gamma: float = 0.995
     """Discount factor."""
@@ -61,10 +70,10 @@ class TrainConfig:
     """Adam learning rate at the start of each phase (decays linearly to lr_end)."""
     lr_end: float = 5e-5
     """Learning rate at the end of each phase."""
-    finetune_lr: float = 5e-5
-    """Starting learning rate of phase 2. Low: a fresh Adam moves every weight by about the
-    learning rate per step whatever the gradient, which at phase-1 rates wrecks a tuned net."""
-    finetune_lr_end: float = 1e-5
+    finetune_lr: float = 2e-4
+    """Starting learning rate of phase 2 (lower than phase 1's: a fresh Adam moves every weight
+    by about the learning rate per step whatever the gradient)."""
+    finetune_lr_end: float = 2e-5
     """Learning rate at the end of phase 2."""
     max_grad_norm: float = 10.0
     """Global gradient-norm clip."""
@@ -105,9 +114,14 @@ class TrainConfig:
     def __post_init__(self):
         if self.preset not in ("paper", "reference"):
             raise ValueError(f"unknown preset {self.preset!r}; choose 'paper' or 'reference'")
+        from jaxcross.presets import PEDESTRIANS
+
+        if self.pedestrian not in ("preset", *PEDESTRIANS):
+            raise ValueError(f"unknown pedestrian {self.pedestrian!r}; choose 'preset' or one "
+                             f"of {PEDESTRIANS}")
         for name in ("base_iterations", "finetune_iterations", "chunk_iterations", "base_envs",
                      "finetune_envs", "base_batch", "finetune_batch", "eval_episodes",
-                     "seeds_per_variant", "buffer_size"):
+                     "seeds_per_variant", "buffer_size", "finetune_groups"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
 

@@ -161,7 +161,9 @@ def walker_step(state: EnvState, draws: jax.Array, params: EnvParams) -> PedMove
     back at the given rates; on reaching the kerb it stands ``kerb_wait`` steps, and a cautious
     walker also stands there while the car's centre is within ``caution`` px horizontally. A
     darting walker stands at the kerb until the car is within ``dart`` px, then crosses at full
-    speed without pausing. The car it reacts to is where the car was at the start of the step.
+    speed without pausing. While it stands (a pause, a kerb wait, waiting for the car) it holds
+    no key at all: no sidesteps or steps back either, and a sideways run it was on is cut short.
+    The car it reacts to is where the car was at the start of the step.
     ``draws``: [side sign, event, event length, duty coin], uniform in [0, 1).
     """
     delay, duty, pause_rate, pause_steps, side_rate, back_rate, caution, dart, kerb_wait = (
@@ -177,18 +179,21 @@ def walker_step(state: EnvState, draws: jax.Array, params: EnvParams) -> PedMove
     pause = jnp.where(arrive, jnp.round(kerb_wait).astype(jnp.int32),
                       jnp.maximum(state.ped_pause - 1, 0))
     start_pause = free & (pause == 0) & (u_event < pause_rate)
-    length = 1 + jnp.floor(-jnp.log1p(-u_len) * pause_steps).astype(jnp.int32)
+    tail = -jnp.log1p(-jnp.minimum(u_len, 1.0 - jnp.finfo(u_len.dtype).epsneg))
+    length = 1 + jnp.floor(tail * pause_steps).astype(jnp.int32)
     pause = jnp.where(start_pause, length, pause)
+    hold = at_kerb & (((caution > 0) & (gap < caution)) | ((dart > 0) & ~go))
+    stand = (pause > 0) | hold  # a pause, a kerb wait or waiting for the car: no key held
     side_at = pause_rate + side_rate
-    start_side = free & (state.ped_side == 0) & (u_event >= pause_rate) & (u_event < side_at)
+    start_side = free & ~stand & (state.ped_side == 0) & (u_event >= pause_rate) & (
+        u_event < side_at)
     sign = jnp.where(u_sign < 0.5, -1, 1)
     side = jnp.where(start_side, sign * (3 + jnp.floor(u_len * 9).astype(jnp.int32)),
-                     state.ped_side - jnp.sign(state.ped_side))
-    back = free & (u_event >= side_at) & (u_event < side_at + back_rate)
-    hold = at_kerb & (((caution > 0) & (gap < caution)) | ((dart > 0) & ~go))
-    walking = started & (pause == 0) & ~hold & (go | (u_duty < duty))
+                     state.ped_side - jnp.sign(state.ped_side))  # standing cuts a run short
+    back = free & ~stand & (u_event >= side_at) & (u_event < side_at + back_rate)
+    walking = started & ~stand & (go | (u_duty < duty))
     dy = jnp.where(back, KEY_STEP, jnp.where(walking, -KEY_STEP, 0.0))
-    dx = jnp.where(started & ~go & (side != 0), KEY_STEP * jnp.sign(side), 0.0)
+    dx = jnp.where(started & ~go & ~stand & (side != 0), KEY_STEP * jnp.sign(side), 0.0)
     moved = ped + jnp.stack([dx, dy]).astype(ped.dtype)
     bound = jnp.array([SCREEN_W - PED_W, SCREEN_H - PED_H], ped.dtype)
     moved = jnp.where(params.ped_clamp, jnp.clip(moved, 0, bound), moved)

@@ -1,10 +1,28 @@
 """Greedy evaluation of a whole zoo on the same episodes, vmapped.
 
 Every model meets the same pedestrians: episode e of direction d uses spawn draws and per-step
-draws from tables fixed by the seed, whatever the car does, so ours and the published zoo are
-compared episode for episode.
+draws from tables fixed by the seed, whatever the car does and whichever pedestrian walks, so
+ours and the published zoo — and one pedestrian and the next — are compared episode for episode
+(common random numbers).
+
+One rollout engine (``_rollout``) serves everything: the outcome rates, the behaviour metrics,
+the dash records of the adversarial check and, for the cross-evaluation
+(``jaxcross.crosseval``), the return under every reward variant.
+
+Per model (``summarise``): ``goal_rate``, ``collision_rate``, ``timeout_rate``, ``mean_return``
+(−inf after a reference collision), ``mean_return_no_collision``, ``steps_to_goal`` (mean over
+goal episodes), ``mean_speed`` (px/step, mean over episodes), ``mean_heading_change`` (rad,
+between consecutive moving steps), ``stopped_share`` (share of all steps the car stood still),
+``stopped_share_encounter`` (the same over the steps the pedestrian was present and within
+``ENCOUNTER_PX`` of the car, rect gap, at the start of the step), ``min_gap_px`` (mean over
+episodes of the closest rect gap between car and present pedestrian after each step, 0 when
+touching), ``direction_changes`` (mean per episode of moves whose direction differs from the
+previous move's), ``goal_rate_by_direction``; with the adversarial check also
+``dash_rate``, ``unavoidable_collision_rate`` and ``avoidable_collision_rate``.
 
     python -m jaxcross.evaluate ZOO --preset paper --episodes 1000 --json OUT.json
+    python -m jaxcross.evaluate ZOO --pedestrians suite,darts --json OUT.json --plot OUT.png
+    python -m jaxcross.evaluate ZOO --cross --episodes 200 --json OUT.json --plot OUT.png
 """
 
 from __future__ import annotations
@@ -13,18 +31,52 @@ import argparse
 import functools
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-import numpy as np
+if __name__ == "__main__":  # one XLA host device per core, before JAX starts
+    from jaxcross.config import use_all_cores
 
-from jaxcross import dqn
-from jaxcross.dynamics import PED_DRAWS, pedestrian_step
-from jaxcross.env import RESET_DRAWS, advance, initial_state_with_draws, observe
-from jaxcross.presets import PRESETS, make_params, theta_to_exponent
-from jaxcross.types import ACTION_MOVES, EnvParams, stack_params
+    use_all_cores()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from jax.sharding import Mesh, NamedSharding, PartitionSpec  # noqa: E402
+
+from jaxcross import dqn  # noqa: E402
+from jaxcross.dynamics import PED_DRAWS, pedestrian_step  # noqa: E402
+from jaxcross.env import RESET_DRAWS, advance, initial_state_with_draws, observe  # noqa: E402
+from jaxcross.presets import (  # noqa: E402
+    PEDESTRIANS,
+    PRESETS,
+    SUITE,
+    make_params,
+    theta_to_exponent,
+    with_pedestrian,
+)
+from jaxcross.types import (  # noqa: E402
+    ACTION_MOVES,
+    CAR_H,
+    CAR_W,
+    GOAL_POINT,
+    NOOP,
+    PED_H,
+    PED_W,
+    ROAD_RECT,
+    SCREEN_H,
+    SCREEN_W,
+    WALKER_FIELDS,
+    WALKER_PED,
+    EnvParams,
+    stack_params,
+)
+
+ENCOUNTER_PX = 100.0  # the pedestrian is "met" within this rect gap of the car
+HORIZON = 641  # steps of the draw tables: the longest episode of either preset
+GOOD_GOAL, GOOD_COLLISIONS = 0.9, 0.02  # the project's quality gate per variant
+DART = WALKER_FIELDS.index("dart")
+OFF_ROAD_TOP = ROAD_RECT[1] - PED_H  # a pedestrian whose top is above this has left the road
 
 
 def mlp_q(layers, shift, scale, features):
@@ -37,51 +89,103 @@ def mlp_q(layers, shift, scale, features):
     return x
 
 
-def _episode_tables(key, episodes: int, horizon: int):
-    k_spawn, k_steps = jax.random.split(key)
+def episode_tables(seed: int, episodes: int, horizon: int = HORIZON):
+    """The common random numbers: spawn draws [2, episodes, RESET_DRAWS] and per-step draws
+    [2, episodes, horizon, PED_DRAWS], fixed by the seed."""
+    k_spawn, k_steps = jax.random.split(jax.random.key(seed))
     spawn = jax.random.uniform(k_spawn, (2, episodes, RESET_DRAWS))
     steps = jax.random.uniform(k_steps, (2, episodes, horizon, PED_DRAWS))
     return spawn, steps
 
 
-def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int):
-    """One model, one direction, one episode: greedy play; returns per-episode outcomes."""
+def rect_gap(car, ped):
+    """Euclidean gap in px between the car rect (top-left ``car``, 60×30) and the pedestrian
+    rect (top-left ``ped``, 16×25): 0 when they touch or overlap."""
+    car = car.astype(ped.dtype)
+    dx = jnp.maximum(jnp.maximum(ped[0] - (car[0] + CAR_W), car[0] - (ped[0] + PED_W)), 0.0)
+    dy = jnp.maximum(jnp.maximum(ped[1] - (car[1] + CAR_H), car[1] - (ped[1] + PED_H)), 0.0)
+    return jnp.sqrt(dx * dx + dy * dy)
+
+
+def _initial_acc(dtype, variants: int | None):
+    zero, izero = jnp.zeros((), dtype), jnp.zeros((), jnp.int32)
+    acc = {"return": zero, "steps": izero, "goal": False, "collision": False, "timeout": False,
+           "speed": izero, "turn": zero, "turns": izero, "stopped": izero,
+           "encounter": izero, "encounter_stopped": izero, "min_gap": jnp.asarray(jnp.inf, dtype),
+           "direction_changes": izero, "last_direction": jnp.asarray(-1, jnp.int32),
+           "dash": False, "dash_car": jnp.zeros(2, jnp.int32), "dash_ped": jnp.zeros(2, dtype),
+           "dash_time": izero}
+    if variants is not None:
+        acc["variant_returns"] = jnp.zeros(variants, dtype)
+    return jax.tree.map(jnp.asarray, acc)
+
+
+def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int,
+             variant_reward: Callable | None = None, variants=None):
+    """One model: greedy play on every episode of both directions; per-episode accumulators
+    with leading axes [2, episodes]. ``variant_reward(variants, terms, collision=, offroad=,
+    goal=, direction=)`` (a static function) adds each step's reward under every variant of
+    ``variants`` to ``variant_returns`` [2, episodes, V]."""
+    n_variants = None
+    if variant_reward is not None:
+        n_variants = jax.tree.leaves(variants)[0].shape[0]
 
     def run(direction, spawn_draws, step_draws):
         state = initial_state_with_draws(direction, spawn_draws, params)
+        dtype = state.ped.dtype
 
         def body(carry):
             t, state, obs, done, acc = carry
-            draw = step_draws[t]
             q = mlp_q(layers, shift, scale, obs.features)
             action = dqn.masked_argmax(q, obs.action_mask)
-            walked = pedestrian_step(state, draw, params)
+            walked = pedestrian_step(state, step_draws[t], params)
             obs2, state2, reward, term, trunc, info = advance(state, action, walked, params)
             live = ~done
-            move = jnp.asarray(ACTION_MOVES)[info["action"]]
+            taken = info["action"]
+            move = jnp.asarray(ACTION_MOVES)[taken]
+            moving = taken != NOOP
             turned = (1.0 - info["steering_term"]) * jnp.pi
-            both_moving = jnp.any(move != 0) & jnp.any(state.last_move != 0)
-            acc = {
+            both_moving = moving & jnp.any(state.last_move != 0)
+            heading = taken % 8
+            changed = moving & (acc["last_direction"] >= 0) & (heading != acc["last_direction"])
+            met = state.ped_present & (rect_gap(state.car, state.ped) <= ENCOUNTER_PX)
+            gap = jnp.where(state.ped_present, rect_gap(state2.car, walked.ped), jnp.inf)
+            dash = live & walked.go & ~state.ped_go
+            count = lambda x: live & x  # noqa: E731
+            new = {
                 "return": acc["return"] + jnp.where(live, reward, 0.0),
                 "steps": acc["steps"] + live,
-                "goal": acc["goal"] | (live & info["goal"]),
-                "collision": acc["collision"] | (live & info["collision"]),
+                "goal": acc["goal"] | count(info["goal"]),
+                "collision": acc["collision"] | count(info["collision"]),
                 # a time-out ends the episode (truncated, or terminated in reference)
-                "timeout": acc["timeout"] | (live & info["timeout"] & ~info["goal"]
-                                             & ~info["collision"]),
+                "timeout": acc["timeout"] | count(info["timeout"] & ~info["goal"]
+                                                  & ~info["collision"]),
                 "speed": acc["speed"] + jnp.where(live, jnp.max(jnp.abs(move)), 0),
                 "turn": acc["turn"] + jnp.where(live & both_moving, turned, 0.0),
-                "turns": acc["turns"] + (live & both_moving),
+                "turns": acc["turns"] + count(both_moving),
+                "stopped": acc["stopped"] + count(~moving),
+                "encounter": acc["encounter"] + count(met),
+                "encounter_stopped": acc["encounter_stopped"] + count(met & ~moving),
+                "min_gap": jnp.where(live, jnp.minimum(acc["min_gap"], gap), acc["min_gap"]),
+                "direction_changes": acc["direction_changes"] + count(changed),
+                "last_direction": jnp.where(live & moving, heading, acc["last_direction"]),
+                "dash": acc["dash"] | dash,
+                "dash_car": jnp.where(dash, state.car, acc["dash_car"]),
+                "dash_ped": jnp.where(dash, state.ped, acc["dash_ped"]),
+                "dash_time": jnp.where(dash, state.time, acc["dash_time"]),
             }
-            keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(live, a, b), new, old)  # noqa: E731
-            return t + 1, keep(state2, state), keep(obs2, obs), done | term | trunc, acc
+            if variant_reward is not None:
+                terms = (info["speed_term"], info["position_term"], info["steering_term"])
+                per_variant = variant_reward(variants, terms, collision=info["collision"],
+                                             offroad=info["offroad"], goal=info["goal"],
+                                             direction=state.direction)
+                new["variant_returns"] = acc["variant_returns"] + jnp.where(
+                    live, per_variant, 0.0)
+            keep = lambda a, b: jax.tree.map(lambda x, y: jnp.where(live, x, y), a, b)  # noqa: E731
+            return t + 1, keep(state2, state), keep(obs2, obs), done | term | trunc, new
 
-        zero = jnp.zeros((), jnp.float32)
-        acc = {"return": zero, "steps": jnp.zeros((), jnp.int32), "goal": False,
-               "collision": False, "timeout": False, "speed": jnp.zeros((), jnp.int32),
-               "turn": zero, "turns": jnp.zeros((), jnp.int32)}
-        acc = jax.tree.map(jnp.asarray, acc)
-        carry = (jnp.zeros((), jnp.int32), state, observe(state), jnp.array(False), acc)
+        carry = (jnp.zeros((), jnp.int32), state, observe(state), jnp.array(False),
+                 _initial_acc(dtype, n_variants))
         running = lambda c: (c[0] < horizon) & ~c[3]  # noqa: E731
         return jax.lax.while_loop(running, body, carry)[4]
 
@@ -89,23 +193,14 @@ def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int
     return jax.vmap(per_episode, in_axes=(0, 0, 0))(jnp.arange(2), spawn, steps)
 
 
-def _summarise(acc) -> dict[str, float]:
-    a = jax.tree.map(np.asarray, acc)
-    goal = a["goal"]
-    steps = np.maximum(a["steps"], 1)
-    return {
-        "episodes": int(goal.size),
-        "goal_rate": float(goal.mean()),
-        "collision_rate": float(a["collision"].mean()),
-        "timeout_rate": float(a["timeout"].mean()),
-        "mean_return": float(np.mean(a["return"])),  # −inf after a reference collision
-        "mean_return_no_collision": (float(np.mean(a["return"][~a["collision"]]))
-                                     if (~a["collision"]).any() else float("nan")),
-        "steps_to_goal": float(a["steps"][goal].mean()) if goal.any() else float("nan"),
-        "mean_speed": float((a["speed"] / steps).mean()),
-        "mean_heading_change": float(a["turn"].sum() / max(1, a["turns"].sum())),
-        "goal_rate_by_direction": [float(x) for x in goal.mean(axis=1)],
-    }
+@functools.partial(jax.jit, static_argnames=("horizon", "variant_reward"))
+def _evaluate_batch(layers, shift, scale, params, spawn, steps, horizon: int,
+                    variant_reward=None, variants=None):
+    """One compiled program per (batch shapes, horizon, variant reward): reused by every call,
+    whichever pedestrian the params carry."""
+    rollout = lambda ls, p: _rollout(ls, shift, scale, p, spawn, steps, horizon,  # noqa: E731
+                                     variant_reward, variants)
+    return jax.vmap(rollout)(layers, params)
 
 
 def _pad_rows(x, *, start: int, stop: int, size: int):
@@ -115,36 +210,187 @@ def _pad_rows(x, *, start: int, stop: int, size: int):
     return jnp.concatenate([rows] + [x[stop - 1:stop]] * (size - (stop - start)))
 
 
-@functools.partial(jax.jit, static_argnames="horizon")
-def _evaluate_batch(layers, shift, scale, params, spawn, steps, horizon: int):
-    """One compiled program per (batch shapes, horizon): reused by every call."""
-    rollout = lambda ls, p: _rollout(ls, shift, scale, p, spawn, steps, horizon)  # noqa: E731
-    return jax.vmap(rollout)(layers, params)
+def _model_mesh() -> Mesh:
+    return Mesh(np.array(jax.devices()), ("model",))
 
 
-def evaluate_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1000,
-                    seed: int = 0, horizon: int = 641, models_per_batch: int = 16):
-    """Evaluate stacked models (every array with a leading model axis) greedily in stacked
-    ``params``; returns one metrics dict per model. Models go through in batches (rounded to a
-    multiple of the device count, the model axis sharded across devices) to bound memory."""
-    from jaxcross.trainer import model_mesh, shard_models
-
-    mesh = model_mesh()
+def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1000,
+                   seed: int = 0, horizon: int = HORIZON, models_per_batch: int = 16,
+                   variant_reward: Callable | None = None, variants=None) -> dict:
+    """Per-episode accumulators of stacked models (every array with a leading model axis)
+    played greedily in stacked ``params``: numpy arrays [models, 2, episodes, ...]. Models go
+    through in batches (rounded to a multiple of the device count, the model axis sharded
+    across devices) to bound memory."""
+    mesh = _model_mesh()
     devices = mesh.devices.size
+    sharding = NamedSharding(mesh, PartitionSpec("model"))
     size = -(-models_per_batch // devices) * devices
-    spawn, steps = _episode_tables(jax.random.key(seed), episodes, horizon)
+    spawn, steps = episode_tables(seed, episodes, horizon)
     n = layers[0][0].shape[0]
-    results = []
+    parts = []
     for start in range(0, n, size):
         stop = min(n, start + size)
         take = functools.partial(_pad_rows, start=start, stop=stop, size=size)
-        batch_layers = shard_models([(take(w), take(b)) for w, b in layers], mesh)
-        batch_params = shard_models(jax.tree.map(take, params), mesh)
+        batch_layers = jax.device_put([(take(w), take(b)) for w, b in layers], sharding)
+        batch_params = jax.device_put(jax.tree.map(take, params), sharding)
         acc = jax.device_get(_evaluate_batch(batch_layers, shift, scale, batch_params, spawn,
-                                             steps, horizon))
-        for i in range(stop - start):
-            results.append(_summarise(jax.tree.map(lambda x, i=i: x[i], acc)))
-    return results
+                                             steps, horizon, variant_reward, variants))
+        parts.append(jax.tree.map(lambda x, k=stop - start: np.asarray(x[:k]), acc))
+    return jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
+
+
+# --------------------------------------------------------------------- the adversarial check
+
+_MOVES = [(int(dx), int(dy)) for dx, dy in ACTION_MOVES]
+
+
+def _dilate(cells: np.ndarray) -> np.ndarray:
+    """Every cell one of the 25 moves can reach (moves off the grid are masked out)."""
+    h, w = cells.shape
+    out = np.zeros_like(cells)
+    for dx, dy in _MOVES:
+        out[max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] |= (
+            cells[max(-dy, 0):h - max(dy, 0), max(-dx, 0):w - max(dx, 0)])
+    return out
+
+
+def dash_escapable(car, ped, *, direction: int, time: int = 0,
+                   time_limit: int | None = None) -> bool:
+    """Could any car avoid a darting pedestrian from here? ``car``: the car's top-left and
+    ``ped``: the pedestrian's at the start of the step its dash began (at ``time``).
+
+    The dash is deterministic (2 px up per step, clamped at y = 0, see
+    ``jaxcross.dynamics.walker_step``), so this is a reachable-set search over a boolean grid
+    of the car's on-screen positions (640 × 480 centres): each step the set is dilated by the 25
+    moves (the mask: the centre stays on screen) and the positions strictly overlapping the
+    pedestrian after its move are removed. The car escapes when a position survives until the
+    pedestrian has left the road (top < 192 − 25), or the episode ends without a collision
+    first: the goal, the time limit, or a position from which standing still is safe forever
+    (beside the pedestrian's column, or wholly below it). Unavoidable when the set empties."""
+    px, py = float(ped[0]), float(ped[1])
+    lefts = np.arange(SCREEN_W) - CAR_W // 2  # grid column c: car left c − 30 (centre c)
+    tops = np.arange(SCREEN_H) - CAR_H // 2
+    beside = ~((lefts < px + PED_W) & (px < lefts + CAR_W))
+    goal_x, goal_y = GOAL_POINT[direction]
+    goal_cols = (lefts <= goal_x) & (goal_x < lefts + CAR_W)
+    goal_rows = (tops <= goal_y) & (goal_y < tops + CAR_H)
+    column = ~beside
+    cells = np.zeros((SCREEN_H, SCREEN_W), bool)
+    x0, y0 = int(car[0]) + CAR_W // 2, int(car[1]) + CAR_H // 2
+    if not (0 <= x0 < SCREEN_W and 0 <= y0 < SCREEN_H):
+        raise ValueError(f"the car's centre {x0, y0} is off the screen")
+    cells[y0, x0] = True
+    box = [x0, x0 + 1, y0, y0 + 1]  # columns [box0, box1), rows [box2, box3) that may be set
+    k = 0
+    while True:
+        k += 1
+        ped_top = max(py - 2.0 * k, 0.0)
+        if ped_top < OFF_ROAD_TOP:
+            return True
+        box = [max(box[0] - 3, 0), min(box[1] + 3, SCREEN_W),
+               max(box[2] - 3, 0), min(box[3] + 3, SCREEN_H)]
+        window = np.s_[box[2]:box[3], box[0]:box[1]]
+        reach = _dilate(cells[window])
+        hit_rows = (tops < ped_top + PED_H) & (ped_top < tops + CAR_H)
+        reach &= ~(hit_rows[box[2]:box[3], None] & column[None, box[0]:box[1]])
+        if not reach.any():
+            return False
+        cells[window] = reach
+        if time_limit is not None and time + k >= time_limit:
+            return True
+        safe_rows = tops >= ped_top + PED_H
+        safe = (beside[None, box[0]:box[1]] | safe_rows[box[2]:box[3], None]
+                | (goal_rows[box[2]:box[3], None] & goal_cols[None, box[0]:box[1]]))
+        if (reach & safe).any():
+            return True
+
+
+def unavoidable_collisions(acc: dict, time_limit) -> np.ndarray:
+    """bool [2, episodes] for one model's accumulators: the collision came after a dash that no
+    car could have escaped (``dash_escapable`` from where the dash began)."""
+    collided = np.asarray(acc["collision"]) & np.asarray(acc["dash"])
+    out = np.zeros(collided.shape, bool)
+    for d, e in zip(*np.nonzero(collided), strict=True):
+        out[d, e] = not dash_escapable(acc["dash_car"][d, e], acc["dash_ped"][d, e],
+                                       direction=int(d), time=int(acc["dash_time"][d, e]),
+                                       time_limit=int(time_limit[d]))
+    return out
+
+
+def _ratio(num, den) -> float:
+    return float(num / den) if den > 0 else float("nan")
+
+
+def summarise(acc, *, time_limit=None) -> dict[str, float]:
+    """One model's metrics from its per-episode accumulators [2, episodes]; with ``time_limit``
+    (its params' per-direction limit) also the adversarial check of every collision."""
+    a = jax.tree.map(np.asarray, acc)
+    goal, collision = a["goal"], a["collision"]
+    steps = np.maximum(a["steps"], 1)
+    met = np.isfinite(a["min_gap"])
+    out = {
+        "episodes": int(goal.size),
+        "goal_rate": float(goal.mean()),
+        "collision_rate": float(collision.mean()),
+        "timeout_rate": float(a["timeout"].mean()),
+        "mean_return": float(np.mean(a["return"])),  # −inf after a reference collision
+        "mean_return_no_collision": (float(np.mean(a["return"][~collision]))
+                                     if (~collision).any() else float("nan")),
+        "steps_to_goal": float(a["steps"][goal].mean()) if goal.any() else float("nan"),
+        "mean_speed": float((a["speed"] / steps).mean()),
+        "mean_heading_change": float(a["turn"].sum() / max(1, a["turns"].sum())),
+        "stopped_share": _ratio(a["stopped"].sum(), a["steps"].sum()),
+        "stopped_share_encounter": _ratio(a["encounter_stopped"].sum(), a["encounter"].sum()),
+        "min_gap_px": float(a["min_gap"][met].mean()) if met.any() else float("nan"),
+        "direction_changes": float(a["direction_changes"].mean()),
+        "goal_rate_by_direction": [float(x) for x in goal.mean(axis=1)],
+    }
+    if time_limit is not None:
+        unavoidable = unavoidable_collisions(a, time_limit)
+        out["dash_rate"] = float(a["dash"].mean())
+        out["unavoidable_collision_rate"] = float(unavoidable.mean())
+        out["avoidable_collision_rate"] = float((collision & ~unavoidable).mean())
+    return out
+
+
+def can_dart(params: EnvParams) -> np.ndarray:
+    """bool per model of stacked ``params``: its pedestrian may dart (the adversarial check
+    applies)."""
+    walker = np.asarray(params.ped_model) == WALKER_PED
+    return walker & (np.asarray(params.walker_high)[..., DART] > 0)
+
+
+def evaluate_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1000,
+                    seed: int = 0, horizon: int = HORIZON, models_per_batch: int = 16,
+                    dash_check: bool | None = None):
+    """Evaluate stacked models (every array with a leading model axis) greedily in stacked
+    ``params``; returns one metrics dict per model (see the module docstring). ``dash_check``:
+    run the adversarial check of every collision (default: where the pedestrian may dart)."""
+    acc = rollout_layers(layers, shift, scale, params, episodes=episodes, seed=seed,
+                         horizon=horizon, models_per_batch=models_per_batch)
+    check = can_dart(params) if dash_check is None else np.full(len(acc["goal"]), dash_check)
+    limits = np.asarray(params.time_limit)
+    return [summarise(jax.tree.map(lambda x, i=i: x[i], acc),
+                      time_limit=limits[i] if check[i] else None)
+            for i in range(len(acc["goal"]))]
+
+
+def params_with_pedestrian(params: EnvParams, pedestrian: str) -> EnvParams:
+    """Stacked ``params`` (leading model axis) with the named pedestrian of
+    ``presets.PEDESTRIANS`` applied to every model."""
+    return jax.vmap(lambda p: with_pedestrian(p, pedestrian))(params)
+
+
+def evaluate_suite(layers, shift, scale, params: EnvParams, pedestrians: Sequence[str], *,
+                   episodes: int = 1000, seed: int = 0, horizon: int = HORIZON,
+                   models_per_batch: int = 16) -> dict[str, list[dict]]:
+    """Metrics per model for each named pedestrian (applied with ``with_pedestrian`` to every
+    model's stacked ``params``), all on the same draw tables: {pedestrian: [metrics, ...]}.
+    The darting pedestrian gets the adversarial check."""
+    return {name: evaluate_layers(layers, shift, scale, params_with_pedestrian(params, name),
+                                  episodes=episodes, seed=seed, horizon=horizon,
+                                  models_per_batch=models_per_batch)
+            for name in pedestrians}
 
 
 def selection_score(metrics: dict, collision_value: float) -> float:
@@ -159,29 +405,86 @@ def selection_score(metrics: dict, collision_value: float) -> float:
     return (1.0 - rate) * safe + rate * collision_value
 
 
-def params_for_models(models: Sequence, preset: str) -> EnvParams:
-    """Stacked env params for zoo models (``jaxcross.zoo.ModelInfo``), by reward kind and θ."""
+def params_for_models(models: Sequence, preset: str, pedestrian: str | None = None) -> EnvParams:
+    """Stacked env params for zoo models (``jaxcross.zoo.ModelInfo``), by reward kind and θ,
+    with the preset's own pedestrian or a named one."""
     rows = []
     for m in models:
         if m.reward == "fixed":
-            rows.append(make_params(preset, (0, 0, 0), reward="fixed"))
+            rows.append(make_params(preset, (0, 0, 0), reward="fixed", pedestrian=pedestrian))
         else:
             theta = m.theta if m.theta is not None else (0, 0, 0)
             theta_to_exponent(np.asarray(theta))  # validates
-            rows.append(make_params(preset, theta, reward="shaped"))
+            rows.append(make_params(preset, theta, reward="shaped", pedestrian=pedestrian))
     return stack_params(rows)
 
 
-def evaluate_zoo(zoo, preset: str, *, episodes: int = 1000, seed: int = 0) -> dict[str, dict]:
-    """Metrics per model name for a loaded ``jaxcross.zoo.Zoo``."""
+def zoo_layers(zoo):
+    """A loaded zoo's stacked layers, input shift and scale as JAX arrays."""
     count = sum(k.endswith(".weight") for k in zoo.weights)
     layers = [(jnp.asarray(zoo.weights[f"layer{i}.weight"]),
                jnp.asarray(zoo.weights[f"layer{i}.bias"])) for i in range(count)]
     shift = jnp.asarray(zoo.network.get("input_shift", np.zeros(14)), jnp.float32)
     scale = jnp.asarray(zoo.network.get("input_scale", np.ones(14)), jnp.float32)
-    params = params_for_models(zoo.models, preset)
+    return layers, shift, scale
+
+
+def evaluate_zoo(zoo, preset: str, *, episodes: int = 1000, seed: int = 0,
+                 pedestrian: str | None = None) -> dict[str, dict]:
+    """Metrics per model name for a loaded ``jaxcross.zoo.Zoo``."""
+    layers, shift, scale = zoo_layers(zoo)
+    params = params_for_models(zoo.models, preset, pedestrian)
     results = evaluate_layers(layers, shift, scale, params, episodes=episodes, seed=seed)
     return {m.name: r for m, r in zip(zoo.models, results, strict=True)}
+
+
+def evaluate_zoo_suite(zoo, preset: str, pedestrians: Sequence[str], *, episodes: int = 1000,
+                       seed: int = 0) -> dict[str, dict[str, dict]]:
+    """{pedestrian: {model name: metrics}} for a loaded zoo (``evaluate_suite``)."""
+    layers, shift, scale = zoo_layers(zoo)
+    params = params_for_models(zoo.models, preset)
+    suite = evaluate_suite(layers, shift, scale, params, pedestrians, episodes=episodes,
+                           seed=seed)
+    return {ped: {m.name: r for m, r in zip(zoo.models, rows, strict=True)}
+            for ped, rows in suite.items()}
+
+
+def parse_pedestrians(text: str) -> list[str]:
+    """"suite" (``presets.SUITE``), a name of ``presets.PEDESTRIANS``, or a comma list of
+    either, e.g. "suite,darts"; duplicates dropped, order kept."""
+    names: list[str] = []
+    for part in (p.strip() for p in text.split(",")):
+        expanded = SUITE if part == "suite" else (part,)
+        for name in expanded:
+            if name not in PEDESTRIANS:
+                raise ValueError(f"unknown pedestrian {name!r}; choose 'suite' or one of "
+                                 f"{', '.join(PEDESTRIANS)}")
+            if name not in names:
+                names.append(name)
+    return names
+
+
+def quality_gate(metrics: dict) -> bool:
+    """≥ 90% goal and ≤ 2% collisions (avoidable ones where the adversarial check ran)."""
+    collisions = metrics.get("avoidable_collision_rate", metrics["collision_rate"])
+    return metrics["goal_rate"] >= GOOD_GOAL and collisions <= GOOD_COLLISIONS
+
+
+def suite_summary(name: str, by_model: dict[str, dict], models: Sequence) -> str:
+    """One line for a pedestrian: the variants' mean outcome rates, how many pass the quality
+    gate, and the fixed and base models' rates."""
+    shaped = [by_model[m.name] for m in models if m.reward == "shaped"]
+    mean = lambda k: float(np.mean([r[k] for r in shaped])) if shaped else float("nan")  # noqa: E731
+    text = (f"{name:>16}  variants: goal {mean('goal_rate'):6.1%}  collision "
+            f"{mean('collision_rate'):6.1%}  timeout {mean('timeout_rate'):6.1%}")
+    if shaped and "unavoidable_collision_rate" in shaped[0]:
+        text += f" (unavoidable {mean('unavoidable_collision_rate'):.1%})"
+    text += f"  gate {sum(quality_gate(r) for r in shaped)}/{len(shaped)}"
+    for label in ("fixed", "1.0_1.0_1.0"):
+        if label in by_model:
+            r = by_model[label]
+            text += f" | {label} goal {r['goal_rate']:.1%} coll {r['collision_rate']:.1%}"
+    return text
 
 
 def strict_json(value):
@@ -189,42 +492,115 @@ def strict_json(value):
     so the file is strict JSON."""
     if isinstance(value, dict):
         return {k: strict_json(v) for k, v in value.items()}
-    if isinstance(value, list):
+    if isinstance(value, list | tuple):
         return [strict_json(v) for v in value]
-    if isinstance(value, float) and not np.isfinite(value):
-        return str(value)
+    if isinstance(value, np.ndarray):
+        return strict_json(value.tolist())
+    if isinstance(value, float | np.floating) and not np.isfinite(value):
+        return str(float(value))
+    if isinstance(value, np.generic):
+        return value.item()
     return value
 
 
+def _write_json(path: Path, data) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(strict_json(data), indent=1))
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m jaxcross.evaluate", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m jaxcross.evaluate", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("zoo", help="a run folder, or a .safetensors file with its JSON beside it")
     parser.add_argument("--preset", default="paper", choices=PRESETS)
-    parser.add_argument("--episodes", type=int, default=1000, help="episodes per direction")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="episodes per direction (default 1000; 200 with --cross)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the episode tables")
     parser.add_argument("--json", type=Path, help="write the metrics here")
+    parser.add_argument("--pedestrian", default=None, choices=PEDESTRIANS,
+                        help="the pedestrian of a plain or --cross evaluation (default: the "
+                             "preset's own)")
+    parser.add_argument("--pedestrians", default=None, metavar="SUITE_OR_LIST",
+                        help="evaluate every model against these pedestrians: 'suite' "
+                             f"({', '.join(SUITE)}), a name, or a comma list, e.g. suite,darts")
+    parser.add_argument("--cross", action="store_true",
+                        help="cross-evaluation: every policy under every variant's reward")
+    parser.add_argument("--plot", type=Path, help="figure of --pedestrians or --cross (PNG)")
     args = parser.parse_args(argv)
     from jaxcross.zoo import ZooError, load
 
-    if args.episodes < 1:
+    if args.episodes is not None and args.episodes < 1:
         parser.error("--episodes must be at least 1")
+    if args.cross and args.pedestrians:
+        parser.error("--cross and --pedestrians are separate evaluations; choose one")
+    if args.pedestrians and args.pedestrian:
+        parser.error("--pedestrian is for a plain or --cross evaluation; use --pedestrians")
+    if args.plot and not (args.cross or args.pedestrians):
+        parser.error("--plot needs --pedestrians or --cross")
+    pedestrians = None
+    if args.pedestrians:
+        try:
+            pedestrians = parse_pedestrians(args.pedestrians)
+        except ValueError as err:
+            parser.error(str(err))
+    episodes = args.episodes or (200 if args.cross else 1000)
     try:
         zoo = load(args.zoo)
     except ZooError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    results = evaluate_zoo(zoo, args.preset, episodes=args.episodes, seed=args.seed)
+    header = {"zoo": str(args.zoo), "preset": args.preset, "episodes_per_direction": episodes,
+              "seed": args.seed}
+    print(f"zoo {args.zoo}  preset {args.preset}  episodes {episodes} per direction  "
+          f"seed {args.seed}" + (f"  pedestrian {args.pedestrian}" if args.pedestrian else ""))
+
+    if args.cross:
+        from jaxcross import crosseval
+
+        try:
+            result = crosseval.cross_evaluate_zoo(zoo, args.preset, episodes=episodes,
+                                                  seed=args.seed, pedestrian=args.pedestrian)
+        except ValueError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        for line in crosseval.summary_lines(result):
+            print(line)
+        out = {**header, **result}
+        if args.json:
+            _write_json(args.json, out)
+        if args.plot:
+            from jaxcross import plots
+
+            plots.plot_cross_returns(out, args.plot)
+        return 0
+
+    if pedestrians:
+        suite = evaluate_zoo_suite(zoo, args.preset, pedestrians, episodes=episodes,
+                                   seed=args.seed)
+        for name, by_model in suite.items():
+            print(suite_summary(name, by_model, zoo.models))
+        if args.json:
+            _write_json(args.json, {**header, "pedestrians": suite})
+        if args.plot:
+            from jaxcross import plots
+
+            plots.plot_pedestrian_suite(suite, args.plot)
+        return 0
+
+    results = evaluate_zoo(zoo, args.preset, episodes=episodes, seed=args.seed,
+                           pedestrian=args.pedestrian)
     for name, r in results.items():
         print(f"{name:>16}  goal {r['goal_rate']:6.1%}  collision {r['collision_rate']:6.1%}  "
               f"timeout {r['timeout_rate']:6.1%}  return {r['mean_return']:10.2f}  "
               f"speed {r['mean_speed']:.2f}")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        out = {"zoo": str(args.zoo), "preset": args.preset, "episodes_per_direction": args.episodes,
-               "seed": args.seed, "models": results}
-        args.json.write_text(json.dumps(strict_json(out), indent=1))
+        _write_json(args.json, {**header, "pedestrian": args.pedestrian or "preset",
+                                "models": results})
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the importable module's main, so jaxcross.crosseval and this share one compile cache
+    from jaxcross.evaluate import main as _main
+
+    sys.exit(_main())

@@ -13,8 +13,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxcross import dqn, runner, trainer, zoo
-from jaxcross.evaluate import evaluate_layers, selection_score, strict_json
+from jaxcross import dqn, relabel, runner, trainer, zoo
+from jaxcross.evaluate import evaluate_layers, strict_json
 from jaxcross.presets import make_params, theta_to_exponent, variant_grid
 from jaxcross.types import stack_params
 
@@ -67,13 +67,15 @@ def learner_config(cfg, phase: str) -> trainer.LearnerConfig:
         learning_starts=max(cfg.finetune_batch, cfg.finetune_warmup * cfg.finetune_envs))
 
 
-def _padded(specs: list[ModelSpec]) -> list[ModelSpec]:
-    n = trainer.pad_to_devices(len(specs), len(jax.devices()))
+def _padded(specs: list[ModelSpec], multiple: int | None = None) -> list[ModelSpec]:
+    n = trainer.pad_to_devices(len(specs), multiple or len(jax.devices()))
     return specs + [specs[-1]] * (n - len(specs))
 
 
-def _params(specs: list[ModelSpec], preset: str):
-    return stack_params([make_params(preset, s.theta, reward=s.reward) for s in specs])
+def _params(specs: list[ModelSpec], preset: str, pedestrian: str = "preset"):
+    ped = None if pedestrian == "preset" else pedestrian
+    return stack_params([make_params(preset, s.theta, reward=s.reward, pedestrian=ped)
+                         for s in specs])
 
 
 def _keys(seed: int, phase: int, specs: list[ModelSpec]) -> jax.Array:
@@ -89,7 +91,7 @@ def _keys(seed: int, phase: int, specs: list[ModelSpec]) -> jax.Array:
     return jax.numpy.stack([one(s) for s in specs])
 
 
-def _selector(cfg, params, learner: trainer.LearnerConfig):
+def _selector(cfg, params):
     """Scores stacked online weights by greedy play on held-out episodes (a seed the final
     evaluation does not use), under each model's own reward; None when switched off."""
     if cfg.select_episodes <= 0:
@@ -103,10 +105,27 @@ def _selector(cfg, params, learner: trainer.LearnerConfig):
                                   jax.numpy.asarray(dqn.INPUT_SCALE), params,
                                   episodes=cfg.select_episodes, seed=cfg.seed + 2,
                                   models_per_batch=len(layers[0][0]))
-        floor = learner.reward_floor * np.asarray(jax.vmap(trainer.reward_normaliser)(params))
-        return np.array([selection_score(m, f) for m, f in zip(metrics, floor, strict=True)])
+        return np.array([snapshot_score(m) for m in metrics])
 
     return score
+
+
+SAFE_COLLISIONS, SAFE_TIMEOUTS = 0.01, 0.02
+UNSAFE_PENALTY = 1e6
+
+
+def snapshot_score(metrics: dict) -> float:
+    """Safety as a gate, then style: a snapshot within the gates (collision rate ≤ 1%, time-outs
+    ≤ 2% on the held-out episodes) scores its own reward's mean return on its collision-free
+    episodes; beyond a gate it loses by 10⁶ per unit of excess, so the least unsafe snapshot
+    wins when none is safe. Scoring the plain mean return instead lets the collision penalty
+    (thousands per collision) swamp every difference of style: the snapshot that collides
+    least would win, and the variants would stay copies of the base."""
+    style = metrics["mean_return_no_collision"]
+    style = -UNSAFE_PENALTY if not np.isfinite(style) else style
+    excess = (max(0.0, metrics["collision_rate"] - SAFE_COLLISIONS)
+              + max(0.0, metrics["timeout_rate"] - SAFE_TIMEOUTS))
+    return float(style - UNSAFE_PENALTY * excess)
 
 
 def to_zoo_layers(online) -> dict[str, np.ndarray]:
@@ -129,24 +148,31 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     # Phase 1: base shaped + fixed, from scratch.
     base_cfg = learner_config(cfg, "base")
     specs = _padded(base_specs)
-    params = _params(specs, cfg.preset)
+    params = _params(specs, cfg.preset, cfg.pedestrian)
     models = trainer.init_models(_keys(cfg.seed, 1, specs), params, base_cfg)
     _, kept = runner.run_phase("base", models, params, base_cfg,
                                model_names=[s.name for s in base_specs],
-                               select=_selector(cfg, params, base_cfg), **common)
+                               select=_selector(cfg, params), **common)
     base_online = jax.tree.map(lambda x: np.asarray(x[0]), kept)
     fixed_online = jax.tree.map(lambda x: np.asarray(x[1]), kept)
     del models
 
-    # Phase 2: every variant fine-tuned from the base weights with a fresh buffer.
+    # Phase 2: every variant a head of a multi-head net started from the base weights, every
+    # transition relabelled with every head's reward (jaxcross.relabel).
     ft_cfg = learner_config(cfg, "finetune")
-    specs = _padded(variant_specs)
-    params = _params(specs, cfg.preset)
-    start = jax.tree.map(lambda x: np.broadcast_to(x, (len(specs), *x.shape)), base_online)
-    models = trainer.init_models(_keys(cfg.seed, 2, specs), params, ft_cfg, start)
+    groups = trainer.pad_to_devices(cfg.finetune_groups, len(jax.devices()))
+    specs = _padded(variant_specs, groups)
+    heads = len(specs) // groups
+    flat = _params(specs, cfg.preset, cfg.pedestrian)
+    params = jax.tree.map(lambda x: x.reshape(groups, heads, *x.shape[1:]), flat)
+    start = relabel.heads_from_net(jax.tree.map(jax.numpy.asarray, base_online), heads)
+    start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
+    group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
+    models = relabel.init_groups(_keys(cfg.seed, 2, group_specs), params, ft_cfg, start)
     _, kept = runner.run_phase("finetune", models, params, ft_cfg,
                                model_names=[s.name for s in variant_specs],
-                               select=_selector(cfg, params, ft_cfg), **common)
+                               select=_selector(cfg, flat), learner=relabel.LEARNER,
+                               **common)
     variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), kept)
     del models
 
@@ -160,7 +186,8 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     metrics = evaluate_layers(
         [(jax.numpy.asarray(w), jax.numpy.asarray(b)) for w, b in layers],
         jax.numpy.asarray(dqn.INPUT_SHIFT), jax.numpy.asarray(dqn.INPUT_SCALE),
-        _params(specs, cfg.preset), episodes=cfg.eval_episodes, seed=cfg.seed + 1,
+        _params(specs, cfg.preset, cfg.pedestrian), episodes=cfg.eval_episodes,
+        seed=cfg.seed + 1,
     )
     steps = {"base": base_cfg.iterations * base_cfg.envs_per_model,
              "finetune": ft_cfg.iterations * ft_cfg.envs_per_model}
@@ -168,7 +195,8 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     network = {"type": "mlp-relu", "activation": "relu",
                "layers": [14, *cfg.hidden, 25],
                "input_shift": dqn.INPUT_SHIFT.tolist(), "input_scale": dqn.INPUT_SCALE.tolist()}
-    env = {"preset": cfg.preset, "params": _env_summary(cfg.preset)}
+    env = {"preset": cfg.preset, "pedestrian": cfg.pedestrian,
+           "params": _env_summary(cfg.preset)}
     zoo.save(run_dir, weights, models_meta, network=network, env=env,
              extra={"config": dataclasses.asdict(cfg)})
     _write_json(run_dir / "evaluation.json", {m["name"]: m["evaluation"] for m in models_meta})

@@ -70,9 +70,13 @@ def heading_term(move: jax.Array, last_move: jax.Array) -> jax.Array:
 
 
 def utility(terms: RewardTerms, exponents: jax.Array) -> jax.Array:
-    """Σ (termᵢ^aᵢ − 1): the utility-transformed shaped reward without penalties."""
-    values = jnp.stack([terms.speed, terms.position, terms.steering])
-    return jnp.sum(jnp.power(values, exponents.astype(values.dtype)) - 1.0)
+    """Σ (termᵢ^aᵢ − 1): the utility-transformed shaped reward without penalties.
+
+    Elementwise: ``exponents[..., i]`` broadcasts against the terms, so one call labels many
+    transitions under many variants (``jaxcross.relabel``)."""
+    e = exponents.astype(terms.speed.dtype)
+    return ((jnp.power(terms.speed, e[..., 0]) - 1.0) + (jnp.power(terms.position, e[..., 1]) - 1.0)
+            + (jnp.power(terms.steering, e[..., 2]) - 1.0))
 
 
 def step_reward(
@@ -84,7 +88,9 @@ def step_reward(
     direction: jax.Array,
     params: EnvParams,
 ) -> jax.Array:
-    """The reward of one step under ``params`` (shaped or fixed, either preset)."""
+    """The reward of one step under ``params`` (shaped or fixed, either preset). Elementwise:
+    params leaves (with ``exponents`` and ``goal_bonus`` keeping their component as the last
+    axis) broadcast against the terms and flags."""
     goal_swap = goal & ~jnp.isnan(params.goal_p_value)
     position = jnp.where(goal_swap, params.goal_p_value, terms.position)
     swapped = terms._replace(position=position)
@@ -98,5 +104,6 @@ def step_reward(
     reward = jnp.where(hit, params.collision_reward, reward)
     fixed_goal = goal & ~params.shaped & ~jnp.isnan(params.fixed_goal_reward)
     reward = jnp.where(fixed_goal, params.fixed_goal_reward, reward)
-    bonus = jnp.where(goal & ~hit, params.goal_bonus[direction], 0.0)
+    bonus_here = jnp.where(direction == 0, params.goal_bonus[..., 0], params.goal_bonus[..., 1])
+    bonus = jnp.where(goal & ~hit, bonus_here, 0.0)
     return reward + bonus

@@ -81,6 +81,7 @@ def run_phase(
     on_chunk: Callable[[int], None] | None = None,
     select: Callable[[object], np.ndarray] | None = None,
     selections: int = 8,
+    learner: trainer.Learner = trainer.PER_MODEL,
 ):
     """Train stacked ``models`` for ``cfg.iterations``; returns the trained models and, per
     model, the weights to keep.
@@ -103,8 +104,10 @@ def run_phase(
     ckpt.parent.mkdir(parents=True, exist_ok=True)
     metrics_path = run_dir / "metrics.jsonl"
     start = 0
-    carry = {"models": models, "best_online": jax.device_get(models.online),
-             "best_score": np.full(models.iteration.shape[0], -np.inf, np.float32)}
+    nets = jax.device_get(learner.nets(models))
+    count = jax.tree.leaves(nets)[0].shape[0]
+    carry = {"models": models, "best_online": nets,
+             "best_score": np.full(count, -np.inf, np.float32)}
     if resume and ckpt.exists():
         carry, meta = load_checkpoint(ckpt, carry)
         start = meta["chunk"]
@@ -112,7 +115,7 @@ def run_phase(
     models = carry["models"]
     models = trainer.shard_models(models, mesh)
     params = trainer.shard_models(params, mesh)
-    chunk_fn = trainer.make_chunk(cfg, mesh)
+    chunk_fn = learner.make_chunk(cfg, mesh)
     steps_per_chunk = cfg.chunk_iterations * cfg.envs_per_model
     last_save = time.monotonic()
     bar = tqdm(total=chunks, initial=start, desc=name, unit="chunk", disable=not progress,
@@ -120,7 +123,7 @@ def run_phase(
     with open(metrics_path, "a") as log:
         for c in range(start, chunks):
             models = chunk_fn(models, params)
-            models, report = trainer.take_stats(models)
+            models, report = learner.take_stats(models)
             for i, model in enumerate(model_names):
                 row = {"phase": name, "model": model, "chunk": c + 1,
                        "env_steps": (c + 1) * steps_per_chunk}
@@ -130,7 +133,7 @@ def run_phase(
             bar.set_postfix(_live_metrics(report, len(model_names)))
             bar.update(1)
             if select is not None and ((c + 1) % select_every == 0 or c + 1 == chunks):
-                carry = _keep_best(carry, models.online, select)
+                carry = _keep_best(carry, learner.nets(models), select)
             carry["models"] = models
             if on_chunk is not None:
                 on_chunk(c + 1)
@@ -139,7 +142,7 @@ def run_phase(
                 save_checkpoint(ckpt, carry, {"phase": name, "chunk": c + 1})
                 last_save = time.monotonic()
     bar.close()
-    kept = carry["best_online"] if select is not None else models.online
+    kept = carry["best_online"] if select is not None else learner.nets(models)
     return models, kept
 
 

@@ -9,6 +9,7 @@ steps; Python only loops over chunks (progress bar, metrics, checkpoints).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -155,7 +156,7 @@ def reward_normaliser(params: EnvParams) -> jax.Array:
     makes the goal step worth 640^aₚ (2.6 × 10⁸ for aₚ = 3), far beyond what a Huber-loss
     network can fit, so such rewards are divided by 640^aₚ / 640. Paper rewards: 1."""
     swapped = params.shaped & ~jnp.isnan(params.goal_p_value)
-    goal = jnp.where(swapped, jnp.nan_to_num(params.goal_p_value) ** params.exponents[1], 0.0)
+    goal = jnp.where(swapped, jnp.nan_to_num(params.goal_p_value) ** params.exponents[..., 1], 0.0)
     return jnp.maximum(1.0, goal / 640.0)
 
 
@@ -240,9 +241,21 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     )
 
 
-def sample_batch(key: jax.Array, buffer: Buffer, iteration, cfg: LearnerConfig) -> dqn.Batch:
-    """A uniform batch of n-step transitions. The ring holds rows of ``envs_per_model``
-    transitions, one row per iteration, so env j's consecutive steps are consecutive rows."""
+class NStepRows(NamedTuple):
+    """Where a batch of n-step transitions lies in a ring buffer."""
+
+    first: jax.Array  # int32[B] the transition whose (obs, action) is learned
+    index: jax.Array  # int32[n, B] its k-th step (repeating the last live one after an end)
+    alive: jax.Array  # bool[n, B] whether step k is still inside the episode
+    discounts: jax.Array  # float32[n, B] γ^k for each step
+    last: jax.Array  # int32[B] the last live step: its next_obs is bootstrapped from
+    discount: jax.Array  # float32[B] γ^(live steps): the bootstrap's discount
+
+
+def nstep_rows(key: jax.Array, done: jax.Array, iteration, cfg: LearnerConfig) -> NStepRows:
+    """Uniform n-step rows. The ring holds rows of ``envs_per_model`` transitions, one row per
+    iteration, so env j's consecutive steps are consecutive rows; an n-step return stops at the
+    first ``done`` step."""
     e, rows = cfg.envs_per_model, cfg.buffer_size // cfg.envs_per_model
     written = jnp.minimum(iteration + 1, rows)
     oldest = jnp.where(iteration + 1 > rows, (iteration + 1) % rows, 0)
@@ -251,18 +264,28 @@ def sample_batch(key: jax.Array, buffer: Buffer, iteration, cfg: LearnerConfig) 
                                 jnp.maximum(written - cfg.n_step + 1, 1))
     env = jax.random.randint(k_env, (cfg.batch_size,), 0, e)
     first = ((oldest + starts) % rows) * e + env
-    reward = jnp.zeros(cfg.batch_size, jnp.float32)
     alive = jnp.ones(cfg.batch_size, bool)
     discount = jnp.ones(cfg.batch_size, jnp.float32)
     last = first
+    index, alives, discounts = [], [], []
     for k in range(cfg.n_step):
         idx = ((oldest + starts + k) % rows) * e + env
-        reward = reward + jnp.where(alive, discount * buffer.reward[idx], 0.0)
+        index.append(idx)
+        alives.append(alive)
+        discounts.append(discount)
         discount = jnp.where(alive, discount * cfg.gamma, discount)
         last = jnp.where(alive, idx, last)
-        alive = alive & ~buffer.done[idx]
-    return dqn.Batch(buffer.obs[first], buffer.action[first], reward, buffer.next_obs[last],
-                     buffer.terminated[last], discount)
+        alive = alive & ~done[idx]
+    return NStepRows(first, jnp.stack(index), jnp.stack(alives), jnp.stack(discounts), last,
+                     discount)
+
+
+def sample_batch(key: jax.Array, buffer: Buffer, iteration, cfg: LearnerConfig) -> dqn.Batch:
+    """A uniform batch of n-step transitions (``nstep_rows``)."""
+    rows = nstep_rows(key, buffer.done, iteration, cfg)
+    reward = jnp.sum(jnp.where(rows.alive, rows.discounts * buffer.reward[rows.index], 0.0), 0)
+    return dqn.Batch(buffer.obs[rows.first], buffer.action[rows.first], reward,
+                     buffer.next_obs[rows.last], buffer.terminated[rows.last], rows.discount)
 
 
 def model_mesh() -> Mesh:
@@ -316,6 +339,17 @@ def take_stats(models: ModelState) -> tuple[ModelState, dict[str, np.ndarray]]:
     }
     zero = jax.tree.map(jnp.zeros_like, models.stats)
     return models.replace(stats=zero), report
+
+
+class Learner(NamedTuple):
+    """How the runner drives a phase's stacked training state."""
+
+    make_chunk: Callable  # (LearnerConfig, Mesh) -> jitted (state, params) -> state
+    take_stats: Callable  # state -> (state, per-model report of numpy arrays)
+    nets: Callable  # state -> stacked per-model flax nets (what is scored, kept and exported)
+
+
+PER_MODEL = Learner(make_chunk, take_stats, lambda models: models.online)
 
 
 def pad_to_devices(n: int, devices: int) -> int:

@@ -16,6 +16,7 @@ from experiment import drives, live  # noqa: E402
 from experiment.__main__ import main as cli  # noqa: E402
 from experiment.replay import frame_indices  # noqa: E402
 from jaxcross import zoo  # noqa: E402
+from jaxcross.env import KEYBOARD_SPAWN  # noqa: E402
 from jaxcross.presets import make_params  # noqa: E402
 
 LAYERS = [14, 8, 25]
@@ -158,3 +159,153 @@ def test_identical_frames_still_count(tmp_path):
     n, trajectories = save_gif(tmp_path / "still.gif", [make])  # ten identical pictures
     with Image.open(tmp_path / "still.gif") as im:
         assert n == im.n_frames == trajectories[0].steps + 1 == 10
+
+
+# ----------------------------------------------------------------------------- --compare
+
+A, B = "fixed", "3.0_3.0_0.33"
+
+
+def _published(shared_data) -> str:
+    return str(shared_data / "reference_zoo.safetensors")
+
+
+def _args(*argv):
+    import argparse
+
+    from experiment import replay
+
+    parser = argparse.ArgumentParser()
+    replay.configure(parser)
+    return parser.parse_args(argv)
+
+
+def _play(episode):
+    while not episode.tick()[1]:
+        pass
+    return episode.trajectory
+
+
+def _frames(gif) -> list[np.ndarray]:
+    out = []
+    with Image.open(gif) as im:
+        for k in range(im.n_frames):
+            im.seek(k)
+            out.append(np.asarray(im.convert("RGB")))
+    return out
+
+
+def test_compare_gif_frame_count_width_and_status(shared_data, tmp_path, capsys):
+    from experiment.replay import STATUS_RGB, STRIP_H
+
+    gif, traj = tmp_path / "cmp.gif", tmp_path / "cmp.json"
+    # seed 1: "fixed" hits the pedestrian at step 73, 3.0_3.0_0.33 reaches its goal at 239
+    assert cli(["replay", "--zoo", _published(shared_data), "--compare", A, B, "--seed", "1",
+                "--save", str(gif), "--trajectories", str(traj)]) == 0
+    a, b = json.loads(traj.read_text())
+    assert (a["model"], b["model"]) == (A, B) and a["steps"] != b["steps"]
+    assert a["direction"] == b["direction"] and a["colour"] == b["colour"]
+    want = max(a["steps"], b["steps"]) + 1  # the single-model GIF holds no extra frames
+    assert f"{want} frames" in capsys.readouterr().out
+    single = tmp_path / "one.gif"
+    assert cli(["replay", "--zoo", _published(shared_data), "--model", A, "--seed", "1",
+                "--save", str(single), "--trajectories", str(tmp_path / "one.json")]) == 0
+    # the left panel plays exactly the episode a single replay of A plays
+    assert {**json.loads((tmp_path / "one.json").read_text())[0], "model": A} == a
+    frames = _frames(gif)
+    with Image.open(single) as one:
+        assert len(frames) == want and frames[0].shape == (one.size[1] + STRIP_H,
+                                                           2 * one.size[0], 3)
+    w = frames[0].shape[1] // 2
+    short = 0 if a["steps"] < b["steps"] else 1
+    # the finished panel freezes on its last frame while the other plays on
+    panel = lambda f, i: f[STRIP_H:, i * w:(i + 1) * w]  # noqa: E731
+    frozen = [panel(f, short) for f in frames[min(a["steps"], b["steps"]):]]
+    assert all(np.array_equal(frozen[0], f) for f in frozen[1:])
+    assert not np.array_equal(panel(frames[-1], 1 - short), panel(frames[-2], 1 - short))
+
+    def shows(frame, i, outcome):  # the status colour in panel i's part of the label strip
+        strip = frame[:STRIP_H, i * w:(i + 1) * w].reshape(-1, 3).astype(int)
+        return (np.abs(strip - STATUS_RGB[outcome]).sum(1) < 12).sum() > 20
+
+    last = frames[-1]
+    assert shows(last, 0, a["outcome"]) and shows(last, 1, b["outcome"])
+    assert not shows(frames[0], 0, a["outcome"])  # no status before the end
+
+
+def test_compare_with_itself_gives_identical_panels(shared_data, tmp_path, capsys):
+    from experiment.replay import STRIP_H
+
+    gif, traj = tmp_path / "self.gif", tmp_path / "self.json"
+    assert cli(["replay", "--zoo", _published(shared_data), "--compare", B, B, "--seed", "1",
+                "--policy", "softmax", "--every", "3", "--save", str(gif),
+                "--trajectories", str(traj)]) == 0
+    a, b = json.loads(traj.read_text())
+    assert {**a, "model": "-"} == {**b, "model": "-"}  # softmax too: each side its own rng
+    frames = _frames(gif)
+    w = frames[0].shape[1] // 2
+    assert len(frames) == len(frame_indices(a["steps"], 3)) > 20
+    for f in frames:
+        assert np.array_equal(f[STRIP_H:, :w], f[STRIP_H:, w:])
+
+
+def test_compare_pedestrian_shares_its_draws(shared_data):
+    """Common random numbers: the same spawn and draws in both panels, so a pedestrian that
+    ignores the car walks the same path (the paper's, and a random walker that sidesteps)."""
+    from experiment.replay import PairEpisode, plan
+
+    for walker in ([], ["--walker", "sidesteps"]):
+        args = _args("--zoo", _published(shared_data), "--compare", A, B, "--seed", "1",
+                     "--episodes", "3", *walker)
+        for make in plan(args):
+            pair = make()
+            assert isinstance(pair, PairEpisode)
+            ta, tb = _play(pair)
+            n = min(ta.steps, tb.steps) + 1
+            assert ta.ped[:n] == tb.ped[:n] and ta.car != tb.car
+    # a pedestrian that reacts to its car still gets the same draws in both panels
+    args = _args("--zoo", _published(shared_data), "--compare", A, B, "--walker", "cautious")
+    left, right = plan(args)[0]().sides
+    assert left.trajectory.ped[0] == right.trajectory.ped[0] == KEYBOARD_SPAWN
+    assert np.array_equal(left._draws.random(8), right._draws.random(8))
+
+
+def test_walker_names_the_random_pedestrian(shared_data, tmp_path, capsys):
+    from experiment.replay import plan
+
+    ep = plan(_args("--zoo", _published(shared_data), "--model", A,
+                    "--walker", "stays-on-screen"))[0]()
+    t = _play(ep)
+    assert t.ped[0] == KEYBOARD_SPAWN and None not in t.ped  # a walker, clamped on screen
+    paper = _play(plan(_args("--zoo", _published(shared_data), "--model", A))[0]())
+    assert paper.ped[0] != t.ped[0]
+    zoo_path = _published(shared_data)
+    for argv, words in (
+        (["--model", A, "--walker", "nobody"], "choose one of paper"),
+        (["--model", A, "--walker", "darts", "--pedestrian", "keyboard"], "random pedestrian"),
+        (["--compare", A, B, "--model", A], "--compare"),
+        (["--compare", A, "9.9_9.9_9.9"], "no model named"),
+    ):
+        assert cli(["replay", "--zoo", zoo_path, *argv, "--save", str(tmp_path / "x.gif")]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and err.count("\n") == 1 and words in err, err
+    assert cli(["replay", "--drive", "H_r/traj_1", "--compare", A, B]) == 2
+    assert "--compare" in capsys.readouterr().err
+
+
+def test_compare_plays_in_the_window_loop(shared_data):
+    """Live: live.run_window plays the pair as it is, in a window made two panels wide."""
+    import pygame
+
+    from experiment.replay import STRIP_H, PairRenderer, plan
+
+    factories = plan(_args("--zoo", _published(shared_data), "--compare", A, B,
+                           "--episodes", "2"))
+    renderer = PairRenderer()
+    seen = []
+    size = lambda episode: seen.append(pygame.display.get_surface().get_size())  # noqa: E731
+    trajectories = live.run_window(factories, renderer=renderer, max_frames=6, on_done=size)
+    assert len(trajectories) == 1 and len(trajectories[0]) == 2
+    assert [t.outcome for t in trajectories[0]] == ["aborted", "aborted"]
+    assert [t.steps for t in trajectories[0]] == [6, 6]
+    assert seen == [renderer.size] == [(1280, 480 + STRIP_H)]

@@ -1,8 +1,10 @@
-"""Simulated participants end to end: the batched episodes equal the live loop's, the files are
-the analysis's contract, resume is exact, the CLI refuses bad zoos in one line."""
+"""Simulated participants end to end: the batched episodes equal the live loop's and the env's
+own walker's, the files are the analysis's contract, resume is exact, the CLI refuses bad zoos in
+one line."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -12,11 +14,12 @@ import pytest
 from experiment.__main__ import main as experiment_main
 from experiment.analysis import load_sessions
 from experiment.drives import default_human_drives
-from experiment.raters import Behaviour, make_raters, min_distance_px
+from experiment.raters import Behaviour, Walker, make_raters, min_distance_px
 from experiment.session import SessionConfig, TrialPlan, env_params
 from experiment.simulate import BatchRunner, simulate
 from jaxcross import zoo as zoo_mod
 from jaxcross.presets import variant_grid
+from jaxcross.types import WALKER_FIELDS
 
 SMALL = dict(blocks=2, trials_per_block=5, control_trial=3, max_steps=120)
 
@@ -49,31 +52,101 @@ def tiny_zoo(tmp_path_factory) -> Path:
     return build_zoo(tmp_path_factory.mktemp("zoo"))
 
 
-def test_batched_episodes_equal_the_live_loop(tiny_zoo):
+# A busy walker: every behaviour of the env's walker at once, so a short trial exercises them.
+BUSY = Walker(delay=7, duty=0.7, pause_rate=0.03, pause_steps=6, side_rate=0.04,
+              back_rate=0.03, caution=150, kerb_wait=9)
+PLANS = [
+    TrialPlan(1, 1, 1, "adaptive", "1.0_1.0_1.0", (0, 0, 0), "left_to_right", "red"),
+    TrialPlan(1, 2, 2, "adaptive", "3.0_0.5_1.0", (2, -1, 0), "right_to_left", "blue"),
+    TrialPlan(1, 3, 3, "fixed", "fixed", None, "right_to_left", "red"),
+    TrialPlan(1, 4, 4, "human", "human:H_l/traj_0", None, "right_to_left", "red",
+              drive="H_l/traj_0"),
+    TrialPlan(1, 5, 5, "human", "human:H_r/traj_2", None, "left_to_right", "red",
+              drive="H_r/traj_2"),
+    TrialPlan(1, 6, 6, "adaptive", "0.33_2.0_0.5", (-2, 1, -1), "left_to_right", "blue"),
+]
+
+
+def simulated_raters(n: int):
+    """Raters of ``make_raters`` and, last, one walking the busy walker."""
+    raters = make_raters(n - 1, seed=3)
+    return raters + [dataclasses.replace(raters[0], participant="BUSY", index=n - 1,
+                                         walker=BUSY)]
+
+
+@pytest.fixture(scope="module")
+def batched(tiny_zoo):
+    """One batch of ``PLANS``: (zoo, runner, raters, per-row draws, trajectories)."""
+    zoo = zoo_mod.load(tiny_zoo)
+    runner = BatchRunner(zoo, "paper", None, default_human_drives())
+    raters = simulated_raters(len(PLANS))
+    draws = np.stack([r.walk_draws(1, runner.horizon) for r in raters])
+    styles = np.stack([r.walker.vector() for r in raters])
+    return zoo, runner, raters, draws, runner.run(PLANS, styles, draws)
+
+
+def test_walker_is_the_envs_walker_style():
+    w = make_raters(1, seed=0)[0].walker
+    assert tuple(w.style()) == WALKER_FIELDS
+    assert w.vector().tolist() == [np.float32(w.style()[f]) for f in WALKER_FIELDS]
+    params = w.params()
+    assert int(params.ped_model) == 2 and bool(params.ped_clamp)
+    assert np.asarray(params.walker_low).tolist() == np.asarray(params.walker_high).tolist() \
+        == w.vector().tolist()
+    r = make_raters(2, seed=0)[1]
+    a = r.walk_draws(4, 50)
+    assert a.shape == (50, 4) and a.dtype == np.float32 and (0 <= a).all() and (a < 1).all()
+    assert np.array_equal(a, r.walk_draws(4, 50))  # seeded: a resumed session draws the same
+    assert np.array_equal(a[:20], r.walk_draws(4, 20))  # … whatever the horizon
+    assert not np.array_equal(a, r.walk_draws(5, 50))
+
+
+def test_simulated_walker_is_the_envs_walker(batched):
+    """The simulated participants' walker and the env's model produce the same pedestrian path
+    for the same parameters and draws (and the car the same path for the same actions)."""
+    import jax
+
+    from jaxcross import env
+    from jaxcross.types import WALKER_PED
+
+    _, _, raters, draws, got = batched
+    step = jax.jit(env.step_with_draws)
+    config = SessionConfig()
+    moved = False
+    for plan, r, dr, out in zip(PLANS, raters, draws, got, strict=True):
+        params = r.walker.params(env_params(config, plan))  # jaxcross.presets.walker_params
+        state = env.initial_state(plan.direction_index, env.KEYBOARD_SPAWN, params,
+                                  kind=WALKER_PED, walker=r.walker.vector())
+        ped, car = [list(env.KEYBOARD_SPAWN)], [np.asarray(state.car).tolist()]
+        for t, action in enumerate(out["actions"]):
+            obs, state, _, term, trunc, info = step(state, np.int32(action), dr[t], params)
+            f = np.asarray(obs.features)
+            ped.append(f[8:10].tolist() if f[10] > 0 else None)
+            car.append(f[:2].tolist())
+            assert int(info["action"]) == action
+        assert out["pedestrian"] == ped and out["car"] == car
+        if out["end"] != "end_of_drive":
+            assert bool(term | trunc)
+        xs = [p[0] for p in ped if p is not None]
+        moved |= len(set(xs)) > 1  # a sidestep happened somewhere
+    assert moved
+
+
+def test_batched_episodes_equal_the_live_loop(batched):
+    """The batch's cars equal the live loop's, the pedestrian scripted as the batch walked it."""
     from experiment import live
 
-    zoo = zoo_mod.load(tiny_zoo)
+    zoo, _, _, _, got = batched
     drives = default_human_drives()
-    runner = BatchRunner(zoo, "paper", None, drives)
-    walkers = make_raters(5, seed=3)
-    plans = [
-        TrialPlan(1, 1, 1, "adaptive", "1.0_1.0_1.0", (0, 0, 0), "left_to_right", "red"),
-        TrialPlan(1, 2, 2, "adaptive", "3.0_0.5_1.0", (2, -1, 0), "right_to_left", "blue"),
-        TrialPlan(1, 3, 3, "fixed", "fixed", None, "right_to_left", "red"),
-        TrialPlan(1, 4, 4, "human", "human:H_l/traj_0", None, "right_to_left", "red",
-                  drive="H_l/traj_0"),
-        TrialPlan(1, 5, 5, "human", "human:H_r/traj_2", None, "left_to_right", "red",
-                  drive="H_r/traj_2"),
-    ]
-    moves = np.stack([w.walk(1, runner.horizon) for w in walkers])
-    got = runner.run(plans, moves, np.zeros(5))
     config = SessionConfig()
-    for plan, out, m in zip(plans, got, moves, strict=True):
+    for plan, out in zip(PLANS, got, strict=True):
         if plan.trial_type == "human":
             policy = live.RecordedDriver(next(d for d in drives if d.name == plan.drive).actions)
         else:
             policy = live.ModelDriver(zoo.model(plan.model))
-        ep = live.LiveEpisode(env_params(config, plan), policy, ped_control=[tuple(x) for x in m],
+        path = np.asarray(out["pedestrian"], float)  # the walker clamps: never None
+        ep = live.LiveEpisode(env_params(config, plan), policy,
+                              ped_control=[tuple(m) for m in np.diff(path, axis=0)],
                               direction=plan.direction)
         while not ep.done:
             ep.tick()

@@ -1,0 +1,271 @@
+"""Cross-evaluation: is each variant's policy the best one under its own reward?
+
+Every policy of a zoo plays greedily on the same episodes (``jaxcross.evaluate``'s draw tables,
+both directions), and inside that one rollout each step's reward is added up under every
+variant's reward as well as the policy's own: ``returns[policy, reward, episode]``. The reward
+is a sum of per-step terms, so this is exact; ``variant_step_rewards`` computes all variants'
+step rewards from the 15 powered terms (3 terms × 5 exponents) instead of 125 × 3 powers, with
+the rest of ``jaxcross.reward.step_reward`` (both presets' quirks, the NaN fallback, −∞
+collisions) applied per variant.
+
+Statistics (``cross_statistics``), for the shaped policies πᵢ and their rewards Rᵢ:
+
+* πᵢ is compared with every other πⱼ under Rᵢ, paired by episode: the difference counts only
+  when |mean paired difference| > 2 standard errors of the paired difference
+  (``paired_outcomes``), otherwise it is a tie;
+* own-best share: the share of variants whose πᵢ no πⱼ beats under Rᵢ;
+* pairwise win rate: win 1, tie 0.5, loss 0, averaged over all ordered pairs i ≠ j;
+* both again on collision-free episodes only (those where neither policy of the pair collided);
+* a −∞ return (a reference-preset collision) loses to any finite one: for the statistics it
+  counts as ``collision_value`` of its reward, the lowest finite return under that reward minus
+  the spread of the finite returns, minus 1; collisions are counted separately per policy.
+
+The fixed-reward model is no part of the comparison; it is reported as a row for information.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcross.evaluate import HORIZON, params_for_models, rollout_layers, zoo_layers
+from jaxcross.presets import THETAS, make_params, theta_to_exponent, variant_name
+from jaxcross.types import EnvParams, stack_params
+
+Z_SIGNIFICANT = 2.0  # a paired difference counts beyond this many standard errors
+TOP_POLICIES = 10
+
+
+class VariantTable(NamedTuple):
+    """The rewards of V variants of one preset, for ``variant_step_rewards``."""
+
+    params: EnvParams  # stacked [V]
+    exponents: jax.Array  # float [3, 5]: the exponent of θ = −2..2 per term
+    index: jax.Array  # int32 [V, 3]: each variant's θ + 2 per term
+    goal_p: jax.Array  # float []: the preset's goal-step p (NaN: no swap), the same for all
+
+
+def variant_table(preset: str, thetas: Sequence[Sequence[int]]) -> VariantTable:
+    """The shaped rewards of the θ triples ``thetas`` in ``preset``."""
+    params = stack_params([make_params(preset, tuple(t), reward="shaped") for t in thetas])
+    index = np.asarray(thetas, np.int32) + 2
+    dtype = params.exponents.dtype
+    exponents = jnp.asarray(np.tile(theta_to_exponent(np.asarray(THETAS)), (3, 1)), dtype)
+    gathered = np.asarray(exponents)[np.arange(3)[None, :], index]
+    if not np.array_equal(gathered, np.asarray(params.exponents)):
+        raise AssertionError("variant exponents do not match the θ table")
+    goal_p = np.asarray(params.goal_p_value)
+    if not (np.all(np.isnan(goal_p)) or np.all(goal_p == goal_p[0])):
+        raise ValueError("variants of one table must share the goal-step p")
+    return VariantTable(params, exponents, jnp.asarray(index), jnp.asarray(goal_p[0], dtype))
+
+
+def variant_step_rewards(table: VariantTable, terms, *, collision, offroad, goal,
+                         direction) -> jax.Array:
+    """float [V]: one step's reward under every variant of ``table``, equal to
+    ``jaxcross.reward.step_reward`` of each variant's params. ``terms``: (speed, position,
+    steering) of the step (the env's ``info`` terms)."""
+    p = table.params
+    speed, position, steering = (jnp.asarray(t, table.exponents.dtype) for t in terms)
+    swap = goal & ~jnp.isnan(table.goal_p)
+    position = jnp.where(swap, table.goal_p, position)
+    powered = jnp.power(jnp.stack([speed, position, steering])[:, None], table.exponents)
+    utility = ((powered[0, table.index[:, 0]] - 1.0) + (powered[1, table.index[:, 1]] - 1.0)
+               + (powered[2, table.index[:, 2]] - 1.0))
+    linear = speed + position + steering - 3.0
+    shaped = jnp.where(jnp.isnan(utility), linear, utility)
+    base = jnp.where(p.shaped, shaped, p.fixed_step_reward)
+    reward = base + jnp.where(offroad, p.offroad_cost, 0.0)
+    hit = collision & ~(offroad & p.offroad_masks_collision)
+    reward = jnp.where(hit, p.collision_reward, reward)
+    fixed_goal = goal & ~p.shaped & ~jnp.isnan(p.fixed_goal_reward)
+    reward = jnp.where(fixed_goal, p.fixed_goal_reward, reward)
+    bonus = jnp.where(goal & ~hit, p.goal_bonus[:, direction], 0.0)
+    return reward + bonus
+
+
+class CrossReturns(NamedTuple):
+    """Per-episode results of a cross-evaluation rollout (episodes: both directions, flat)."""
+
+    returns: np.ndarray  # [models, V, episodes] return under each variant's reward
+    own: np.ndarray  # [models, episodes] return under the model's own rollout params
+    collided: np.ndarray  # [models, episodes]
+    goal: np.ndarray  # [models, episodes]
+
+
+def cross_returns(layers, shift, scale, params: EnvParams, table: VariantTable, *,
+                  episodes: int = 200, seed: int = 0, horizon: int = HORIZON,
+                  models_per_batch: int = 16) -> CrossReturns:
+    """Stacked models played greedily in their stacked ``params`` (which set the pedestrian and
+    the episode length; the variants must share them), returns under every variant."""
+    acc = rollout_layers(layers, shift, scale, params, episodes=episodes, seed=seed,
+                         horizon=horizon, models_per_batch=models_per_batch,
+                         variant_reward=variant_step_rewards, variants=table)
+    flat = lambda x: x.reshape(x.shape[0], -1, *x.shape[3:])  # noqa: E731
+    returns = np.moveaxis(flat(acc["variant_returns"]), 2, 1)
+    return CrossReturns(returns, flat(acc["return"]), flat(acc["collision"]), flat(acc["goal"]))
+
+
+def paired_outcomes(a, b, mask=None, z: float = Z_SIGNIFICANT) -> np.ndarray:
+    """Paired comparison along the last axis: +1 where ``a`` beats ``b`` (mean of a − b more
+    than ``z`` standard errors of the paired difference above 0), −1 where it loses, 0 a tie.
+    ``mask`` keeps only some episodes (fewer than 2 kept: a tie). Inputs must be finite."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    keep = np.ones(d.shape, bool) if mask is None else np.broadcast_to(mask, d.shape)
+    n = keep.sum(axis=-1)
+    safe_n = np.maximum(n, 1)
+    mean = np.where(keep, d, 0.0).sum(axis=-1) / safe_n
+    var = np.where(keep, (d - mean[..., None]) ** 2, 0.0).sum(axis=-1) / np.maximum(n - 1, 1)
+    se = np.sqrt(var / safe_n)
+    significant = (n >= 2) & (np.abs(mean) > z * se)
+    return np.where(significant, np.sign(mean), 0).astype(int)
+
+
+def collision_values(returns: np.ndarray) -> np.ndarray:
+    """Per reward (axis 1 of [policies, rewards, episodes]): the finite stand-in of a −∞ return,
+    below every finite return under that reward (NaN where no return is −∞)."""
+    finite = np.isfinite(returns)
+    low = np.where(finite, returns, np.inf).min(axis=(0, 2))
+    high = np.where(finite, returns, -np.inf).max(axis=(0, 2))
+    low, high = np.where(np.isfinite(low), low, 0.0), np.where(np.isfinite(high), high, 0.0)
+    value = low - (high - low) - 1.0
+    return np.where(np.isneginf(returns).any(axis=(0, 2)), value, np.nan)
+
+
+def _finite(returns: np.ndarray, values: np.ndarray) -> np.ndarray:
+    if np.isnan(returns).any() or np.isposinf(returns).any():
+        raise ValueError("returns must be finite or -inf")
+    return np.where(np.isneginf(returns), np.nan_to_num(values)[None, :, None], returns)
+
+
+def cross_statistics(returns, collided, z: float = Z_SIGNIFICANT) -> dict:
+    """The comparison of P policies under their own P rewards. ``returns[j, i, e]``: policy j
+    under reward i (the reward of policy i) on episode e; ``collided[j, e]``. Returns arrays:
+    ``outcome[i, j]`` (+1: πᵢ beats πⱼ under Rᵢ), its collision-free twin, the mean-return
+    matrix [policy, reward], own-best flags, the shares and win rates."""
+    returns = np.asarray(returns, float)
+    collided = np.asarray(collided, bool)
+    p = returns.shape[0]
+    if returns.shape[1] != p or collided.shape != (p, returns.shape[2]):
+        raise ValueError(f"need returns [P, P, n] and collided [P, n]; got {returns.shape} and "
+                         f"{collided.shape}")
+    values = collision_values(returns)
+    finite = _finite(returns, values)
+    outcome = np.zeros((p, p), int)
+    outcome_free = np.zeros((p, p), int)
+    for i in range(p):
+        own = finite[i, i][None, :]
+        outcome[i] = paired_outcomes(own, finite[:, i], z=z)
+        free = ~collided[i][None, :] & ~collided
+        outcome_free[i] = paired_outcomes(own, finite[:, i], mask=free, z=z)
+    off = ~np.eye(p, dtype=bool)
+
+    def shares(o):
+        own_best = ~((o < 0) & off).any(axis=1)
+        score = (o + 1) / 2.0
+        pairwise = float(score[off].mean()) if p > 1 else float("nan")
+        return own_best, float(own_best.mean()), pairwise
+
+    own_best, own_share, pairwise = shares(outcome)
+    own_best_free, own_share_free, pairwise_free = shares(outcome_free)
+    mean = finite.mean(axis=2)
+    return {"outcome": outcome, "outcome_collision_free": outcome_free, "mean_return": mean,
+            "own_best": own_best, "own_best_share": own_share, "pairwise_win_rate": pairwise,
+            "own_best_collision_free": own_best_free, "own_best_share_collision_free":
+            own_share_free, "pairwise_win_rate_collision_free": pairwise_free,
+            "collision_value": values, "collision_rate": collided.mean(axis=1)}
+
+
+def best_policies(mean: np.ndarray, names: Sequence[str], top: int = TOP_POLICIES) -> list[dict]:
+    """The policies with the highest mean return under the most rewards (columns of ``mean``
+    [policy, reward]; exact ties all count): [{"policy", "rewards"}], most first."""
+    best = mean == mean.max(axis=0, keepdims=True)
+    counts = best.sum(axis=1)
+    order = sorted(range(len(names)), key=lambda j: (-counts[j], j))
+    return [{"policy": names[j], "rewards": int(counts[j])} for j in order[:top] if counts[j]]
+
+
+def _own_rank(mean: np.ndarray) -> np.ndarray:
+    """1 + how many policies have a strictly higher mean return under each policy's reward."""
+    diag = np.diag(mean)
+    return 1 + (mean > diag[None, :]).sum(axis=0)
+
+
+def cross_evaluate_layers(layers, shift, scale, params: EnvParams, names: Sequence[str],
+                          thetas: Sequence, preset: str, *, episodes: int = 200, seed: int = 0,
+                          horizon: int = HORIZON, models_per_batch: int = 16,
+                          z: float = Z_SIGNIFICANT) -> dict:
+    """The cross-evaluation of stacked models: ``thetas[k]`` is model k's θ, None for the
+    fixed-reward model (a row for information only). Returns the JSON-ready result."""
+    shaped = [k for k, t in enumerate(thetas) if t is not None]
+    if not shaped:
+        raise ValueError("the cross-evaluation needs at least one shaped model")
+    table = variant_table(preset, [thetas[k] for k in shaped])
+    cross = cross_returns(layers, shift, scale, params, table, episodes=episodes, seed=seed,
+                          horizon=horizon, models_per_batch=models_per_batch)
+    index = np.asarray(shaped)
+    stats = cross_statistics(cross.returns[index], cross.collided[index], z=z)
+    policy_names = [names[k] for k in shaped]
+    mean = stats["mean_return"]
+    rank = _own_rank(mean)
+    result = {
+        "episodes": int(cross.returns.shape[2]),
+        "z": z,
+        "policies": policy_names,
+        "rewards": [variant_name(theta_to_exponent(np.asarray(thetas[k]))) for k in shaped],
+        "own_best_share": stats["own_best_share"],
+        "pairwise_win_rate": stats["pairwise_win_rate"],
+        "collision_free": {"own_best_share": stats["own_best_share_collision_free"],
+                           "pairwise_win_rate": stats["pairwise_win_rate_collision_free"]},
+        "best_policies": best_policies(mean, policy_names),
+        "own": {n: {"own_best": bool(stats["own_best"][k]),
+                    "own_best_collision_free": bool(stats["own_best_collision_free"][k]),
+                    "beaten_by": int((stats["outcome"][k] < 0).sum()),
+                    "own_rank": int(rank[k]),
+                    "collision_rate": float(stats["collision_rate"][k]),
+                    "goal_rate": float(cross.goal[shaped[k]].mean())}
+                for k, n in enumerate(policy_names)},
+        "collision_value": [None if np.isnan(v) else float(v) for v in stats["collision_value"]],
+        "mean_return": mean.tolist(),
+        "others": {},
+    }
+    values = np.nan_to_num(stats["collision_value"])
+    for k, t in enumerate(thetas):
+        if t is None:
+            row = np.where(np.isneginf(cross.returns[k]), values[:, None], cross.returns[k])
+            result["others"][names[k]] = {"mean_return": row.mean(axis=1).tolist(),
+                                          "collision_rate": float(cross.collided[k].mean()),
+                                          "goal_rate": float(cross.goal[k].mean())}
+    return result
+
+
+def cross_evaluate_zoo(zoo, preset: str, *, episodes: int = 200, seed: int = 0,
+                       pedestrian: str | None = None, z: float = Z_SIGNIFICANT) -> dict:
+    """``cross_evaluate_layers`` for a loaded ``jaxcross.zoo.Zoo`` (the preset's own pedestrian,
+    or a named one)."""
+    layers, shift, scale = zoo_layers(zoo)
+    params = params_for_models(zoo.models, preset, pedestrian)
+    thetas = [m.theta if m.reward == "shaped" else None for m in zoo.models]
+    result = cross_evaluate_layers(layers, shift, scale, params, zoo.names, thetas, preset,
+                                   episodes=episodes, seed=seed, z=z)
+    return {"pedestrian": pedestrian or "preset", **result}
+
+
+def summary_lines(result: dict) -> list[str]:
+    """Human-readable lines of a cross-evaluation result."""
+    free = result["collision_free"]
+    top = ", ".join(f"{b['policy']} ({b['rewards']})" for b in result["best_policies"][:5])
+    n = len(result["policies"])
+    return [
+        f"{n} policies × {n} rewards, {result['episodes']} episodes, paired "
+        f"{result['z']:g}-SE rule",
+        f"own-best share {result['own_best_share']:.1%}, pairwise win rate "
+        f"{result['pairwise_win_rate']:.1%}",
+        f"collision-free episodes: own-best share {free['own_best_share']:.1%}, pairwise win "
+        f"rate {free['pairwise_win_rate']:.1%}",
+        f"best under the most rewards: {top}",
+    ]

@@ -1,0 +1,313 @@
+"""Phase 2 of the zoo: every variant learns from every transition.
+
+The dynamics do not depend on θ, so one transition serves all 125 rewards: the replay buffer
+stores the reward's inputs (the speed, proximity and heading terms, the collision / off-road /
+goal flags and the direction) instead of a reward, and each variant's reward is computed from
+them when a batch is sampled, by the env's own ``jaxcross.reward.step_reward`` under that
+variant's params (so relabelled rewards are the env's rewards, term by term).
+
+The learner is a multi-head masked DQN: a shared torso (the base model's 14→64→64 layers) and
+one 64→25 head per variant. Every gradient step trains every head on the same batch, each on
+its own reward and its own masked TD target; the torso learns from all of them. Envs act with
+one head each, drawn anew per episode, so the data covers every variant's driving. A variant's
+network is the torso plus its head: exactly a 14→64→64→25 MLP, exported as such with no
+distillation.
+
+Heads are split into ``groups`` (each with its own torso, envs and buffer); the group axis is a
+batch axis of every array, vmapped and sharded over devices like the per-model trainer's model
+axis.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from jaxcross import dqn
+from jaxcross.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
+from jaxcross.reward import RewardTerms, step_reward
+from jaxcross.trainer import (
+    Learner,
+    LearnerConfig,
+    epsilon_at,
+    learning_reward,
+    make_optimizer,
+    nstep_rows,
+)
+from jaxcross.types import OBS_SIZE, EnvParams, EnvState, Observation
+
+
+class TermBuffer(NamedTuple):
+    """A ring buffer of reward-free transitions for one group (leading axis: capacity)."""
+
+    obs: jax.Array  # float32[N, 14]
+    action: jax.Array  # int32[N]
+    terms: jax.Array  # float32[N, 3] speed, position, steering terms of the move
+    flags: jax.Array  # bool[N, 3] collision, off road, goal
+    direction: jax.Array  # int32[N]
+    next_obs: jax.Array  # float32[N, 14]
+    terminated: jax.Array  # bool[N]
+    done: jax.Array  # bool[N] terminated or truncated
+
+
+@struct.dataclass
+class HeadStats:
+    """Per-head statistics of finished training episodes since the last report (by the head
+    that drove them), and the group's loss."""
+
+    episodes: jax.Array  # float[H]
+    returns: jax.Array  # float[H]
+    goals: jax.Array  # float[H]
+    collisions: jax.Array  # float[H]
+    loss: jax.Array  # float[]
+    q: jax.Array  # float[]
+    updates: jax.Array  # float[]
+
+
+@struct.dataclass
+class GroupState:
+    """Everything one group of heads carries through training."""
+
+    online: dict  # {"torso": flax Dense params, "heads": {"kernel" [H, 64, 25], "bias" [H, 25]}}
+    target: dict
+    opt_state: optax.OptState
+    buffer: TermBuffer
+    env_state: EnvState
+    obs: Observation
+    head: jax.Array  # int32[E] the head driving each env's episode
+    episode_return: jax.Array  # float[E] under the driving head's reward
+    hold_action: jax.Array
+    hold_left: jax.Array
+    key: jax.Array
+    iteration: jax.Array
+    stats: HeadStats
+
+
+def relabel(terms, flags, direction, params: EnvParams) -> jax.Array:
+    """The env's reward (``step_reward``, elementwise) of stored transitions of any leading
+    shape S under ``params``: one variant gives float[S]; params stacked over H variants with
+    ``expand`` gives float[H, S]."""
+    return step_reward(RewardTerms(terms[..., 0], terms[..., 1], terms[..., 2]),
+                       collision=flags[..., 0], offroad=flags[..., 1], goal=flags[..., 2],
+                       direction=direction, params=params)
+
+
+def expand(params: EnvParams, ndim: int) -> EnvParams:
+    """Stacked params [H] with ``ndim`` axes inserted after the variant axis, so they broadcast
+    against transitions of ``ndim`` dimensions in ``relabel``."""
+    return jax.tree.map(lambda x: x.reshape(x.shape[:1] + (1,) * ndim + x.shape[1:]), params)
+
+
+def heads_from_net(net: dict, heads: int) -> dict:
+    """A multi-head net whose torso is ``net``'s hidden layers and every head its output layer."""
+    dense = net["params"]
+    last = f"Dense_{len(dense) - 1}"
+    torso = {k: v for k, v in dense.items() if k != last}
+    tile = lambda x: jnp.broadcast_to(x, (heads, *x.shape))  # noqa: E731
+    return {"torso": torso, "heads": {"kernel": tile(dense[last]["kernel"]),
+                                      "bias": tile(dense[last]["bias"])}}
+
+
+def head_nets(online: dict) -> dict:
+    """One flax-layout MLP per head: {"params": {"Dense_0": ..., "Dense_L": ...}} with a leading
+    head axis on every leaf (the torso repeated)."""
+    heads = online["heads"]["kernel"].shape[0]
+    tile = lambda x: jnp.broadcast_to(x, (heads, *x.shape))  # noqa: E731
+    dense = {k: jax.tree.map(tile, v) for k, v in online["torso"].items()}
+    dense[f"Dense_{len(dense)}"] = online["heads"]
+    return {"params": dense}
+
+
+def torso(online: dict, features: jax.Array) -> jax.Array:
+    """The shared hidden features of a batch of raw observations."""
+    x = (features - dqn.INPUT_SHIFT) * dqn.INPUT_SCALE
+    for i in range(len(online["torso"])):
+        layer = online["torso"][f"Dense_{i}"]
+        x = jax.nn.relu(x @ layer["kernel"] + layer["bias"])
+    return x
+
+
+def all_heads(online: dict, features: jax.Array) -> jax.Array:
+    """Q-values of every head: float[B, H, 25]."""
+    z = torso(online, features)
+    return jnp.einsum("bk,hka->bha", z, online["heads"]["kernel"]) + online["heads"]["bias"]
+
+
+def own_heads(online: dict, features: jax.Array, head: jax.Array) -> jax.Array:
+    """Q-values of each row's own head: float[B, 25]."""
+    z = torso(online, features)
+    kernel, bias = online["heads"]["kernel"][head], online["heads"]["bias"][head]
+    return jnp.einsum("bk,bka->ba", z, kernel) + bias
+
+
+def init_group(key, params: EnvParams, cfg: LearnerConfig, online: dict) -> GroupState:
+    """A group (stacked per-head ``params``, leading axis H) starting from ``online`` weights
+    with an empty buffer."""
+    k_env, k_head, k_run = jax.random.split(key, 3)
+    n, e = cfg.buffer_size, cfg.envs_per_model
+    heads = online["heads"]["kernel"].shape[0]
+    buffer = TermBuffer(
+        obs=jnp.zeros((n, OBS_SIZE), jnp.float32), action=jnp.zeros(n, jnp.int32),
+        terms=jnp.zeros((n, 3), jnp.float32), flags=jnp.zeros((n, 3), bool),
+        direction=jnp.zeros(n, jnp.int32), next_obs=jnp.zeros((n, OBS_SIZE), jnp.float32),
+        terminated=jnp.zeros(n, bool), done=jnp.zeros(n, bool))
+    env_params = jax.tree.map(lambda x: x[0], params)
+    obs, env_state = jax.vmap(reset, in_axes=(0, None))(jax.random.split(k_env, e), env_params)
+    zero = jnp.zeros((), jnp.float32)
+    return GroupState(
+        online=online, target=online, opt_state=make_optimizer(cfg).init(online),
+        buffer=buffer, env_state=env_state, obs=obs,
+        head=jax.random.randint(k_head, (e,), 0, heads),
+        episode_return=jnp.zeros(e, jnp.float32), hold_action=jnp.zeros(e, jnp.int32),
+        hold_left=jnp.zeros(e, jnp.int32), key=k_run, iteration=jnp.zeros((), jnp.int32),
+        stats=HeadStats(*(jnp.zeros(heads, jnp.float32) for _ in range(4)), zero, zero, zero))
+
+
+def _loss(online, target, batch, rewards, cfg: LearnerConfig):
+    """Mean Huber loss over batch × heads of every head's Q against its own masked n-step
+    Double-DQN target. ``rewards`` float[B, H] are the heads' n-step returns."""
+    obs, action, next_obs, terminated, discount = batch
+    q = all_heads(online, obs)
+    q_taken = jnp.take_along_axis(q, action[:, None, None], axis=-1)[..., 0]
+    q_next_target = all_heads(target, next_obs)
+    q_next_online = all_heads(online, next_obs) if cfg.double_dqn else q_next_target
+    mask = dqn.next_action_mask(next_obs)[:, None, :]
+    best = dqn.masked_argmax(q_next_online, mask)
+    value = jnp.take_along_axis(q_next_target, best[..., None], axis=-1)[..., 0]
+    bootstrap = discount[:, None] * jnp.where(terminated[:, None], 0.0, value)
+    td = jax.lax.stop_gradient(rewards + bootstrap)
+    return optax.huber_loss(q_taken, td, delta=1.0).mean(), jnp.mean(q_taken)
+
+
+def _sample(key, buffer: TermBuffer, iteration, params: EnvParams, cfg: LearnerConfig):
+    """A uniform batch of n-step transitions with every head's discounted n-step return."""
+    rows = nstep_rows(key, buffer.done, iteration, cfg)
+    wide = expand(params, 2)
+    raw = relabel(buffer.terms[rows.index], buffer.flags[rows.index],
+                  buffer.direction[rows.index], wide)  # [H, n, B]
+    learn = learning_reward(raw, wide, cfg)
+    weight = rows.alive * rows.discounts  # [n, B]
+    rewards = jnp.sum(learn * weight[None], axis=1).T  # [B, H]
+    batch = (buffer.obs[rows.first], buffer.action[rows.first], buffer.next_obs[rows.last],
+             buffer.terminated[rows.last], rows.discount)
+    return batch, rewards
+
+
+def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupState:
+    e, n = cfg.envs_per_model, cfg.buffer_size
+    heads = g.online["heads"]["kernel"].shape[0]
+    key, k_act, k_env, k_sample, k_head = jax.random.split(g.key, 5)
+    env_params = jax.tree.map(lambda x: x[0], params)  # the dynamics do not depend on θ
+
+    q = own_heads(g.online, g.obs.features, g.head)
+    action, hold_action, hold_left = dqn.explore_with_holds(
+        k_act, q, g.obs.action_mask, g.hold_action, g.hold_left, epsilon_at(cfg, g.iteration),
+        softmax=cfg.softmax_exploration, max_hold=cfg.max_hold)
+    draws = jax.random.uniform(k_env, (e, AUTO_RESET_DRAWS))
+    obs, env_state, _, terminated, truncated, info = jax.vmap(
+        step_auto_with_draws, in_axes=(0, 0, 0, None))(g.env_state, action, draws, env_params)
+    terms = jnp.stack([info["speed_term"], info["position_term"], info["steering_term"]], -1)
+    flags = jnp.stack([info["collision"], info["offroad"], info["goal"]], -1)
+    direction = g.env_state.direction
+    slot = (g.iteration * e) % n
+    write = lambda buf, x: jax.lax.dynamic_update_slice_in_dim(buf, x, slot, 0)  # noqa: E731
+    done = terminated | truncated
+    buffer = TermBuffer(
+        obs=write(g.buffer.obs, g.obs.features), action=write(g.buffer.action, action),
+        terms=write(g.buffer.terms, terms.astype(jnp.float32)),
+        flags=write(g.buffer.flags, flags), direction=write(g.buffer.direction, direction),
+        next_obs=write(g.buffer.next_obs, info["final_obs"].features),
+        terminated=write(g.buffer.terminated, terminated), done=write(g.buffer.done, done))
+
+    own = jax.tree.map(lambda x: x[g.head], params)
+    reward = jax.vmap(relabel)(terms, flags, direction, own)  # each env under its own head
+    ep_return = g.episode_return + jnp.nan_to_num(reward, neginf=cfg.reward_floor)
+    per_head = lambda x: jnp.zeros(heads, jnp.float32).at[g.head].add(  # noqa: E731
+        jnp.where(done, x, 0.0))
+    s = g.stats
+    stats = s.replace(episodes=s.episodes + per_head(1.0), returns=s.returns + per_head(ep_return),
+                      goals=s.goals + per_head(info["goal"].astype(jnp.float32)),
+                      collisions=s.collisions + per_head(info["collision"].astype(jnp.float32)))
+
+    learning = (g.iteration + 1) * e >= cfg.learning_starts
+    tx = make_optimizer(cfg)
+
+    def update(carry, xs):
+        k, j = xs
+        online, target, opt_state, updates, loss_sum, q_sum = carry
+        batch, rewards = _sample(k, buffer, g.iteration, params, cfg)
+        (loss, q_mean), grads = jax.value_and_grad(_loss, has_aux=True)(
+            online, target, batch, rewards, cfg)
+        delta, new_opt = tx.update(grads, opt_state, online)
+        new_online = optax.apply_updates(online, delta)
+        count = g.iteration * cfg.updates_per_iteration + j + 1
+        rate = jnp.where(count % cfg.target_update_period == 0, cfg.tau, 0.0)
+        new_target = optax.incremental_update(new_online, target, rate)
+        pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(learning, x, y), a, b)  # noqa: E731
+        return (pick(new_online, online), pick(new_target, target), pick(new_opt, opt_state),
+                updates + learning, loss_sum + loss * learning, q_sum + q_mean * learning), None
+
+    init = (g.online, g.target, g.opt_state, s.updates, s.loss, s.q)
+    (online, target, opt_state, updates, loss_sum, q_sum), _ = jax.lax.scan(
+        update, init, (jax.random.split(k_sample, cfg.updates_per_iteration),
+                       jnp.arange(cfg.updates_per_iteration)))
+    new_head = jnp.where(done, jax.random.randint(k_head, (e,), 0, heads), g.head)
+    return g.replace(
+        online=online, target=target, opt_state=opt_state, buffer=buffer, env_state=env_state,
+        obs=obs, head=new_head, episode_return=jnp.where(done, 0.0, ep_return),
+        hold_action=hold_action, hold_left=jnp.where(done, 0, hold_left), key=key,
+        iteration=g.iteration + 1, stats=stats.replace(loss=loss_sum, q=q_sum, updates=updates))
+
+
+def make_chunk(cfg: LearnerConfig, mesh):
+    """A jitted function advancing every group (stacked on axis 0, params [G, H]) by
+    ``chunk_iterations`` iterations."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    sharding = NamedSharding(mesh, PartitionSpec("model"))
+
+    def one_group(g: GroupState, params: EnvParams) -> GroupState:
+        return jax.lax.scan(lambda s, _: (_iteration(s, params, cfg), None), g, None,
+                            length=cfg.chunk_iterations)[0]
+
+    return jax.jit(jax.vmap(one_group), in_shardings=(sharding, sharding),
+                   out_shardings=sharding, donate_argnums=0)
+
+
+def init_groups(keys, params: EnvParams, cfg: LearnerConfig, online: dict) -> GroupState:
+    """Stacked groups: ``keys`` [G], ``params`` [G, H], ``online`` stacked [G]."""
+    groups = jax.vmap(lambda k, p, w: init_group(k, p, cfg, w))(keys, params, online)
+    return jax.tree.map(lambda x: jnp.array(x, copy=True), groups)
+
+
+def take_stats(groups: GroupState) -> tuple[GroupState, dict[str, np.ndarray]]:
+    """Per-head statistics since the last call (flattened group-major: head g·H + h), and the
+    groups with the counters reset. Loss and mean Q are the group's."""
+    s = jax.device_get(groups.stats)
+    heads = np.asarray(s.episodes).shape[1]
+    episodes = np.asarray(s.episodes).reshape(-1)
+    safe = np.maximum(episodes, 1)
+    per_group = lambda x: np.repeat(np.asarray(x) / np.maximum(np.asarray(s.updates), 1), heads)  # noqa: E731
+    rate = lambda x: np.where(episodes > 0, np.asarray(x).reshape(-1) / safe, np.nan)  # noqa: E731
+    report = {"episodes": episodes.astype(int), "mean_return": rate(s.returns),
+              "goal_rate": rate(s.goals), "collision_rate": rate(s.collisions),
+              "loss": per_group(s.loss), "mean_q": per_group(s.q)}
+    zero = jax.tree.map(jnp.zeros_like, groups.stats)
+    return groups.replace(stats=zero), report
+
+
+def group_nets(groups: GroupState) -> dict:
+    """Every head's MLP in flax layout, flattened group-major to one leading axis."""
+    nets = jax.vmap(head_nets)(groups.online)
+    return jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), nets)
+
+
+LEARNER = Learner(make_chunk, take_stats, group_nets)
+
+__all__ = ["LEARNER", "GroupState", "TermBuffer", "relabel", "heads_from_net", "head_nets",
+           "all_heads", "own_heads", "init_groups", "make_chunk", "take_stats", "group_nets"]
