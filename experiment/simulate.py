@@ -118,7 +118,8 @@ class BatchRunner:
             layers = tuple((wt[m], b[m]) for wt, b in weights)
             params = jax.tree.map(lambda x: x[p], all_params)
             w = w.astype(params.walker_low.dtype)
-            params = params.replace(walker_low=w, walker_high=w)  # = walker_params(., style)
+            rows = jnp.broadcast_to(w, params.walker_low.shape)
+            params = params.replace(walker_low=rows, walker_high=rows)  # = walker_params(.)
             state = env.initial_state(d, jnp.asarray(env.KEYBOARD_SPAWN), params,
                                       kind=WALKER_PED, walker=w)
             carry = (state, env.observe(state), jnp.array(False), jnp.array(2, jnp.int32))

@@ -39,7 +39,7 @@ class TrainConfig:
     """Independent fine-tuning seeds per variant in phase 2 (names get a "#sK" suffix, K ≥ 1)."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden layer widths of the Q-network MLP (the original: 64, 64)."""
-    base_iterations: int = 100_000
+    base_iterations: int = 150_000
     """Phase 1 iterations (each: every env steps once, then the gradient updates)."""
     base_envs: int = 16
     """Parallel envs per model in phase 1."""
@@ -128,7 +128,8 @@ class TrainConfig:
     @classmethod
     def quick(cls, **overrides) -> TrainConfig:
         """A smoke-test budget: the whole pipeline in about a minute."""
-        small = dict(base_iterations=3_000, finetune_iterations=500, finetune_envs=8,
+        small = dict(base_iterations=3_000, finetune_iterations=1_000, finetune_envs=16,
+                     finetune_warmup=100,
                      buffer_size=8_192, eval_episodes=50, chunk_iterations=250,
                      select_episodes=8, selections=2)
         return cls(**{**small, **overrides})

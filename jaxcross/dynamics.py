@@ -145,11 +145,14 @@ PED_DRAWS = 4  # uniforms per pedestrian step: heading/reference, event, event l
 
 
 def sample_walker(draws: jax.Array, params: EnvParams) -> jax.Array:
-    """An episode's walker style from ``WALKER_SIZE + 1`` uniforms: every field uniform between
-    ``walker_low`` and ``walker_high``; caution only with probability ``caution_share``."""
-    low, high = params.walker_low, params.walker_high
-    style = low + draws[:-1].astype(low.dtype) * (high - low)
-    cautious = draws[-1] < params.caution_share
+    """An episode's walker style from ``WALKER_SIZE + 2`` uniforms: a mixture component picked
+    by ``walker_weight``, every field uniform between its ``walker_low`` and ``walker_high``,
+    caution only with the component's probability ``caution_share``."""
+    cdf = jnp.cumsum(params.walker_weight)
+    component = jnp.minimum(jnp.sum(draws[0] * cdf[-1] >= cdf), cdf.shape[0] - 1)
+    low, high = params.walker_low[component], params.walker_high[component]
+    style = low + draws[1:-1].astype(low.dtype) * (high - low)
+    cautious = draws[-1] < params.caution_share[component]
     return style.at[6].set(jnp.where(cautious, style[6], 0.0))
 
 

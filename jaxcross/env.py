@@ -93,7 +93,8 @@ def initial_state(direction, ped, params: EnvParams, *, kind=None, walker=None) 
     )
 
 
-RESET_DRAWS = 3 + WALKER_SIZE + 1  # spawn x, spawn y, heading-share coin, style, caution coin
+# spawn x, spawn y, heading-share coin, mixture component, style, caution coin
+RESET_DRAWS = 4 + WALKER_SIZE + 1
 
 
 def initial_state_with_draws(direction, draws, params: EnvParams) -> EnvState:

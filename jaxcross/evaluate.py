@@ -254,8 +254,8 @@ def _dilate(cells: np.ndarray) -> np.ndarray:
     return out
 
 
-def dash_escapable(car, ped, *, direction: int, time: int = 0,
-                   time_limit: int | None = None) -> bool:
+def dash_escapable(car, ped, *, direction: int, time: int = 0, time_limit: int | None = None,
+                   leave_top: float = OFF_ROAD_TOP) -> bool:
     """Could any car avoid a darting pedestrian from here? ``car``: the car's top-left and
     ``ped``: the pedestrian's at the start of the step its dash began (at ``time``).
 
@@ -266,7 +266,8 @@ def dash_escapable(car, ped, *, direction: int, time: int = 0,
     pedestrian after its move are removed. The car escapes when a position survives until the
     pedestrian has left the road (top < 192 − 25), or the episode ends without a collision
     first: the goal, the time limit, or a position from which standing still is safe forever
-    (beside the pedestrian's column, or wholly below it). Unavoidable when the set empties."""
+    (beside the pedestrian's column, or wholly below it). Unavoidable when the set empties.
+    ``leave_top``: the pedestrian's top below which it counts as gone (the road's by default)."""
     px, py = float(ped[0]), float(ped[1])
     lefts = np.arange(SCREEN_W) - CAR_W // 2  # grid column c: car left c − 30 (centre c)
     tops = np.arange(SCREEN_H) - CAR_H // 2
@@ -281,11 +282,10 @@ def dash_escapable(car, ped, *, direction: int, time: int = 0,
         raise ValueError(f"the car's centre {x0, y0} is off the screen")
     cells[y0, x0] = True
     box = [x0, x0 + 1, y0, y0 + 1]  # columns [box0, box1), rows [box2, box3) that may be set
-    k = 0
-    while True:
-        k += 1
+    last = int(np.ceil(py / 2.0)) + 1  # from then on the pedestrian stands at y = 0
+    for k in range(1, last + 2):
         ped_top = max(py - 2.0 * k, 0.0)
-        if ped_top < OFF_ROAD_TOP:
+        if ped_top < leave_top:
             return True
         box = [max(box[0] - 3, 0), min(box[1] + 3, SCREEN_W),
                max(box[2] - 3, 0), min(box[3] + 3, SCREEN_H)]
@@ -303,6 +303,7 @@ def dash_escapable(car, ped, *, direction: int, time: int = 0,
                 | (goal_rows[box[2]:box[3], None] & goal_cols[None, box[0]:box[1]]))
         if (reach & safe).any():
             return True
+    return True  # the pedestrian stands still and a position survived
 
 
 def unavoidable_collisions(acc: dict, time_limit) -> np.ndarray:
@@ -357,7 +358,11 @@ def can_dart(params: EnvParams) -> np.ndarray:
     """bool per model of stacked ``params``: its pedestrian may dart (the adversarial check
     applies)."""
     walker = np.asarray(params.ped_model) == WALKER_PED
-    return walker & (np.asarray(params.walker_high)[..., DART] > 0)
+    high = np.asarray(params.walker_high)[..., DART]
+    weight = getattr(params, "walker_weight", None)
+    if weight is not None and high.ndim > walker.ndim:  # styles mixed per episode
+        high = np.where(np.asarray(weight) > 0, high, 0.0).max(axis=-1)
+    return walker & (high > 0).any(axis=-1)
 
 
 def evaluate_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1000,

@@ -244,3 +244,184 @@ def plot_variant_heatmaps(
             ax.set_title(f"speed θ = {THETAS[col]}", fontsize=9)
         fig.colorbar(image, cax=fig.add_subplot(grid[row, 5]))
     return save_figure(fig, path)
+
+
+# ------------------------------------------------------------------ behaviour and evaluation
+
+BEHAVIOUR_LABELS = {
+    "mean_speed": "mean speed (px/step)",
+    "stopped_share_encounter": "stopped share, pedestrian within 100 px",
+    "steps_to_goal": "steps to the goal",
+    "min_gap_px": "closest gap to the pedestrian (px)",
+    "mean_heading_change": "mean heading change (rad)",
+    "direction_changes": "direction changes per episode",
+}
+# The behaviours each θ axis governs: speed θ → how fast, position θ → how direct and how close
+# to the pedestrian, steering θ → how smooth.
+GOVERNED = {
+    "speed": ("mean_speed", "stopped_share_encounter"),
+    "position": ("steps_to_goal", "min_gap_px"),
+    "steering": ("mean_heading_change", "direction_changes"),
+}
+_SPELLED_THETA = {"0.33": -2, "0.5": -1, "1.0": 0, "2.0": 1, "3.0": 2}
+
+
+def variant_models(models) -> list[Mapping]:
+    """Per-variant metrics with θ as ``variant_grid_values`` reads them, from either a list of
+    manifest-style models (``theta`` a dict) or a mapping {variant name: metrics} (θ read from
+    names such as ``"0.33_2.0_1.0"``; other names, e.g. ``"fixed"``, are left out)."""
+    if not isinstance(models, Mapping):
+        return list(models)
+    out = []
+    for name, metrics in models.items():
+        parts = str(name).split("#")[0].split("_")
+        if len(parts) == 3 and all(p in _SPELLED_THETA for p in parts):
+            theta = dict(zip(("speed", "position", "steering"),
+                             (_SPELLED_THETA[p] for p in parts), strict=True))
+            out.append({"name": name, "reward": "shaped", "theta": theta, **metrics})
+    return out
+
+
+def plot_variant_behaviour(models, path, title: str | None = None) -> Path:
+    """variant_behaviour.png: for each θ axis (rows: speed, position, steering) the two
+    behaviours it governs (``GOVERNED``) against that θ (−2 … 2): one thin line per combination
+    of the other two θ, the mean over them bold. ``models``: see ``variant_models``."""
+    models = variant_models(models)
+    fig = new_figure(10.0, 10.5)
+    axes = fig.subplots(3, 2, squeeze=False)
+    if title:
+        fig.suptitle(title)
+    for row, (axis, metrics) in enumerate(GOVERNED.items()):
+        for col, metric in enumerate(metrics):
+            ax = axes[row, col]
+            grid = np.moveaxis(variant_grid_values(models, metric), row, 0).reshape(5, 25)
+            for k in range(25):
+                ax.plot(THETAS, grid[:, k], "-", color="tab:blue", alpha=0.25, linewidth=0.7)
+            with np.errstate(invalid="ignore"):
+                counts = np.isfinite(grid).sum(axis=1)
+                mean = np.where(counts > 0, np.nansum(grid, axis=1) / np.maximum(counts, 1),
+                                np.nan)
+            ax.plot(THETAS, mean, "o-", color="black", linewidth=2.5,
+                    label="mean over the other two θ")
+            if not np.isfinite(grid).any():
+                ax.text(0.5, 0.5, "no values", ha="center", va="center", transform=ax.transAxes)
+            ax.set_xticks(THETAS)
+            ax.set_xlabel(f"{axis} θ")
+            ax.set_ylabel(BEHAVIOUR_LABELS.get(metric, metric))
+            ax.set_title(f"{axis} axis: {BEHAVIOUR_LABELS.get(metric, metric)}", fontsize=10)
+            ax.grid(alpha=0.3)
+            if row == 0 and col == 0:
+                ax.legend(loc="best", fontsize=8)
+    return save_figure(fig, path)
+
+
+_OUTCOMES = (("goal_rate", "goal"), ("collision_rate", "collision"), ("timeout_rate", "time-out"))
+
+
+def plot_pedestrian_suite(suite: Mapping[str, Mapping[str, Mapping]], path,
+                          fixed: str = FIXED_MODEL, base: str = BASE_MODEL,
+                          title: str | None = None) -> Path:
+    """Goal, collision and time-out rate per pedestrian (``suite``: {pedestrian: {model:
+    metrics}}): the fixed-reward model, the base model and the variants' median with their
+    min–max range; where the adversarial check ran, the variants' median unavoidable collision
+    rate too."""
+    names = list(suite)
+    fig = new_figure(max(9.0, 1.1 * len(names) + 3.0), 8.5)
+    axes = fig.subplots(3, 1, sharex=True, squeeze=False)[:, 0]
+    fig.suptitle(title or "Outcomes per pedestrian (variants: median and min–max)")
+    x = np.arange(len(names))
+    for ax, (metric, label) in zip(axes, _OUTCOMES, strict=True):
+        med, low, high = (np.full(len(names), np.nan) for _ in range(3))
+        for k, ped in enumerate(names):
+            values = [float(m[metric]) for n, m in suite[ped].items() if n != fixed]
+            if values:
+                med[k], low[k], high[k] = np.median(values), min(values), max(values)
+        ax.errorbar(x - 0.12, med, yerr=[med - low, high - med], fmt="D", color="tab:green",
+                    ecolor="tab:green", elinewidth=6, alpha=0.45, capsize=0, markersize=7,
+                    label="variants: median, min–max")
+        for model, marker, colour, dx in ((base, "o", "tab:blue", 0.0),
+                                          (fixed, "s", "tab:orange", 0.12)):
+            ys = [float(suite[ped][model][metric]) if model in suite[ped] else np.nan
+                  for ped in names]
+            ax.plot(x + dx, ys, marker, color=colour, markersize=8, label=model, linestyle="none")
+        if metric == "collision_rate":
+            un = [np.median([float(m["unavoidable_collision_rate"])
+                             for n, m in suite[ped].items() if n != fixed
+                             and "unavoidable_collision_rate" in m] or [np.nan])
+                  for ped in names]
+            if np.isfinite(un).any():
+                ax.plot(x - 0.12, un, "v", color="tab:red", markersize=8, linestyle="none",
+                        label="variants: median unavoidable")
+        ax.set_ylim(-0.04, 1.04)
+        ax.set_xlim(-0.5, len(names) - 0.5)
+        ax.set_ylabel(f"{label} rate")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper left", fontsize=8, ncols=4)
+    axes[-1].set_xticks(x, names, rotation=20, ha="right")
+    axes[-1].set_xlabel("pedestrian")
+    return save_figure(fig, path)
+
+
+def column_normalised(mean: np.ndarray, low_quantile: float = 0.1) -> np.ndarray:
+    """Each column of [policy, reward] mapped to [0, 1]: 1 the column's best policy, 0 its
+    ``low_quantile`` quantile or below (so a few colliding policies do not flatten the rest)."""
+    m = np.asarray(mean, float)
+    low = np.quantile(m, low_quantile, axis=0, keepdims=True)
+    high = m.max(axis=0, keepdims=True)
+    span = np.where(high > low, high - low, 1.0)
+    return np.clip((m - low) / span, 0.0, 1.0)
+
+
+def plot_cross_returns(result: Mapping, path, title: str | None = None) -> Path:
+    """The cross-evaluation heat map: rows the policies, columns the rewards (both in variant
+    order), each column normalised (``column_normalised``), the diagonal (each policy under its
+    own reward) marked; other models (the fixed-reward one) as rows above, on their columns'
+    scale."""
+    mean = np.asarray(result["mean_return"], float)
+    policies, rewards = list(result["policies"]), list(result["rewards"])
+    others = result.get("others") or {}
+    n = len(policies)
+    fig = new_figure(11.0, 11.0, layout=None)
+    extra = len(others)
+    grid = fig.add_gridspec(2, 2, height_ratios=[max(extra, 0.01), n], width_ratios=[1, 0.03],
+                            hspace=0.02, wspace=0.03, left=0.12, right=0.93, bottom=0.1,
+                            top=0.92)
+    ax = fig.add_subplot(grid[1, 0])
+    low = np.quantile(mean, 0.1, axis=0, keepdims=True)
+    high = mean.max(axis=0, keepdims=True)
+    span = np.where(high > low, high - low, 1.0)
+    image = ax.imshow(column_normalised(mean), cmap="viridis", vmin=0, vmax=1,
+                      aspect="auto", interpolation="nearest")
+    ax.scatter(np.arange(n), np.arange(n), s=9, facecolors="none", edgecolors="red",
+               linewidths=0.8, label="own reward")
+    best = np.argmax(mean, axis=0)
+    ax.scatter(np.arange(n), best, s=6, marker="x", color="white", linewidths=0.6,
+               label="best policy of the column")
+    ticks, labels = _block_ticks(rewards)
+    ax.set_xticks(ticks, labels, rotation=90, fontsize=6)
+    ax.set_yticks(ticks, [policies[t] for t in ticks] if len(ticks) else [], fontsize=6)
+    ax.set_xlabel("reward of variant (speed_position_steering exponents)")
+    ax.set_ylabel("policy")
+    ax.legend(loc="lower left", fontsize=7, framealpha=0.8)
+    if extra:
+        top = fig.add_subplot(grid[0, 0], sharex=ax)
+        rows = np.array([o["mean_return"] for o in others.values()], float)
+        top.imshow(np.clip((rows - low) / span, 0, 1), cmap="viridis", vmin=0, vmax=1,
+                   aspect="auto", interpolation="nearest")
+        top.set_yticks(range(extra), list(others), fontsize=7)
+        top.tick_params(labelbottom=False)
+    fig.colorbar(image, cax=fig.add_subplot(grid[1, 1]),
+                 label="mean return, per column: 0 = 10th percentile or below, 1 = best")
+    share = result.get("own_best_share")
+    head = title or "Cross-evaluation: every policy under every variant's reward"
+    if share is not None:
+        head += (f"\nown-best share {share:.1%}, pairwise win rate "
+                 f"{result.get('pairwise_win_rate', float('nan')):.1%}")
+    fig.suptitle(head, fontsize=11)
+    return save_figure(fig, path, dpi=110)
+
+
+def _block_ticks(names: Sequence[str]) -> tuple[list[int], list[str]]:
+    """Tick every fifth name (the steering θ cycles fastest in variant order)."""
+    ticks = list(range(0, len(names), 5))
+    return ticks, [names[t] for t in ticks]

@@ -23,6 +23,7 @@ from jaxcross.types import (
     CAR_W,
     GOAL_POINT,
     HEADING_PED,
+    MIX_SIZE,
     REFERENCE_PED,
     REWARD_KINDS,
     WALKER_FIELDS,
@@ -52,8 +53,10 @@ PAPER_PED_TURN = 0.1  # rad per step, at most
 PAPER_PED_MAX_HEADING = math.pi / 6  # the heading stays within ±30° of "up"
 
 
-_NO_WALKER = dict(heading_share=0.0, walker_low=np.zeros(WALKER_SIZE),
-                  walker_high=np.zeros(WALKER_SIZE), caution_share=0.0, ped_clamp=False)
+_NO_WALKER = dict(heading_share=0.0, walker_low=np.zeros((MIX_SIZE, WALKER_SIZE)),
+                  walker_high=np.zeros((MIX_SIZE, WALKER_SIZE)),
+                  walker_weight=np.full(MIX_SIZE, 1.0 / MIX_SIZE),
+                  caution_share=np.zeros(MIX_SIZE), ped_clamp=False)
 
 
 class Variant(NamedTuple):
@@ -256,23 +259,32 @@ WALKERS: dict[str, dict] = {
     "waits-at-kerb": {**_STEADY, "kerb_wait": (30.0, 200.0)},
     "cautious": {"duty": (0.8, 1.0), "caution": (80.0, 250.0)},
     "stays-on-screen": _STEADY,
-    # the mixture the zoo trains on: every behaviour above, in random combinations
-    "mixture": {"delay": (0.0, 150.0), "duty": (0.25, 1.0), "pause_rate": (0.0, 0.03),
-                "pause_steps": (5.0, 60.0), "side_rate": (0.0, 0.02), "back_rate": (0.0, 0.01),
-                "caution": (60.0, 250.0), "kerb_wait": (0.0, 120.0)},
     # adversarial: stands at the kerb until the car is close, then dashes across
     "darts": {**_STEADY, "dart": (20.0, 70.0)},
+    # every behaviour at once, in random combinations (half of them cautious)
+    "combined": {"delay": (0.0, 150.0), "duty": (0.25, 1.0), "pause_rate": (0.0, 0.03),
+                 "pause_steps": (5.0, 60.0), "side_rate": (0.0, 0.02), "back_rate": (0.0, 0.01),
+                 "caution": (60.0, 250.0), "kerb_wait": (0.0, 120.0)},
 }
-MIXTURE_HEADING_SHARE = 0.2  # of the mixture's episodes walked by the paper's pedestrian
-MIXTURE_CAUTION_SHARE = 0.5
-PEDESTRIANS = ("paper", *WALKERS)
+_CAUTION_SHARE = {"cautious": 1.0, "combined": 0.5}
+assert len(WALKERS) == MIX_SIZE
+# The mixture the zoo trains on: per episode the paper's steady walk (this share) or one of
+# the walkers above, each equally likely.
+MIXTURE_HEADING_SHARE = 0.2
+PEDESTRIANS = ("paper", *WALKERS, "mixture")
 SUITE = ("paper", "start-delay", "slow", "pauses", "sidesteps", "waits-at-kerb", "cautious",
          "stays-on-screen", "mixture")
 
 
+def _component(name: str) -> tuple[list[float], list[float], float]:
+    ranges = WALKERS[name]
+    return ([ranges.get(f, (0.0, 0.0))[0] for f in WALKER_FIELDS],
+            [ranges.get(f, (0.0, 0.0))[1] for f in WALKER_FIELDS], _CAUTION_SHARE.get(name, 0.0))
+
+
 def with_pedestrian(params: EnvParams, name: str) -> EnvParams:
     """``params`` with the named pedestrian: "paper" (the paper's steady 2 px/step walk that
-    leaves the screen, the paper preset's own) or one of ``WALKERS``."""
+    leaves the screen, the paper preset's own), one of ``WALKERS``, or "mixture"."""
     if name == "paper":
         return params.replace(ped_model=jnp.asarray(HEADING_PED, jnp.int32),
                               ped_speed=jnp.asarray(PAPER_PED_SPEED, params.ped_speed.dtype),
@@ -280,15 +292,14 @@ def with_pedestrian(params: EnvParams, name: str) -> EnvParams:
                               ped_max_heading=jnp.asarray(PAPER_PED_MAX_HEADING,
                                                           params.ped_max_heading.dtype),
                               **_cast(_NO_WALKER, params))
-    if name not in WALKERS:
+    if name not in PEDESTRIANS:
         raise ValueError(f"unknown pedestrian {name!r}; choose one of {PEDESTRIANS}")
-    ranges = WALKERS[name]
-    mixture = name == "mixture"
-    caution = 1.0 if "caution" in ranges and not mixture else MIXTURE_CAUTION_SHARE * mixture
-    leaves = dict(walker_low=[ranges.get(f, (0.0, 0.0))[0] for f in WALKER_FIELDS],
-                  walker_high=[ranges.get(f, (0.0, 0.0))[1] for f in WALKER_FIELDS],
-                  heading_share=MIXTURE_HEADING_SHARE if mixture else 0.0,
-                  caution_share=caution, ped_clamp=True)
+    names = list(WALKERS) if name == "mixture" else [name] * MIX_SIZE
+    low, high, caution = zip(*(_component(n) for n in names), strict=True)
+    leaves = dict(walker_low=low, walker_high=high, caution_share=caution,
+                  walker_weight=np.full(MIX_SIZE, 1.0 / MIX_SIZE),
+                  heading_share=MIXTURE_HEADING_SHARE if name == "mixture" else 0.0,
+                  ped_clamp=True)
     base = with_pedestrian(params, "paper")  # the mixture's heading episodes walk the paper's way
     return base.replace(ped_model=jnp.asarray(WALKER_PED, jnp.int32), **_cast(leaves, params))
 
@@ -299,9 +310,10 @@ def walker_params(params: EnvParams, style: dict, clamp: bool = True) -> EnvPara
     unknown = set(style) - set(WALKER_FIELDS)
     if unknown:
         raise ValueError(f"unknown walker fields {sorted(unknown)}; known: {WALKER_FIELDS}")
-    values = [float(style.get(f, 0.0)) for f in WALKER_FIELDS]
+    values = np.tile([float(style.get(f, 0.0)) for f in WALKER_FIELDS], (MIX_SIZE, 1))
     leaves = dict(walker_low=values, walker_high=values, heading_share=0.0,
-                  caution_share=1.0, ped_clamp=clamp)
+                  walker_weight=np.full(MIX_SIZE, 1.0 / MIX_SIZE),
+                  caution_share=np.ones(MIX_SIZE), ped_clamp=clamp)
     return params.replace(ped_model=jnp.asarray(WALKER_PED, jnp.int32), **_cast(leaves, params))
 
 

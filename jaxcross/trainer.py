@@ -288,8 +288,9 @@ def sample_batch(key: jax.Array, buffer: Buffer, iteration, cfg: LearnerConfig) 
                      buffer.next_obs[rows.last], buffer.terminated[rows.last], rows.discount)
 
 
-def model_mesh() -> Mesh:
-    return Mesh(np.array(jax.devices()), ("model",))
+def model_mesh(devices: int | None = None) -> Mesh:
+    """A 1-D mesh over the first ``devices`` devices (default all) along the model axis."""
+    return Mesh(np.array(jax.devices()[:devices]), ("model",))
 
 
 def shard_models(tree, mesh: Mesh):

@@ -68,6 +68,7 @@ REFERENCE_PED, HEADING_PED, WALKER_PED = 0, 1, 2
 WALKER_FIELDS = ("delay", "duty", "pause_rate", "pause_steps", "side_rate", "back_rate",
                  "caution", "dart", "kerb_wait")
 WALKER_SIZE = len(WALKER_FIELDS)
+MIX_SIZE = 9  # walker styles a params can mix: an episode's walker is one of them
 KEY_STEP = 2.0  # px per held key per axis per step: the keyboard pedestrian's speed
 KERB_Y = 288  # the road's bottom edge: a walker at the kerb has its top in [KERB_Y, KERB_Y + 12)
 KERB_BAND = 12
@@ -123,9 +124,12 @@ class EnvParams:
     ped_model: jax.Array  # int32[] index into PED_MODELS
     heading_share: jax.Array  # float[] walker model: share of episodes walked by the heading
     #                            model instead (a mixture of the paper's and participants' walks)
-    walker_low: jax.Array  # float[WALKER_SIZE] per-episode walker style: lower bounds
-    walker_high: jax.Array  # float[WALKER_SIZE] ... and upper bounds (uniform in between)
-    caution_share: jax.Array  # float[] share of walkers that are cautious at all
+    walker_low: jax.Array  # float[MIX_SIZE, WALKER_SIZE] per-episode walker style of each
+    #                         mixture component: lower bounds
+    walker_high: jax.Array  # float[MIX_SIZE, WALKER_SIZE] ... and upper bounds (uniform between)
+    walker_weight: jax.Array  # float[MIX_SIZE] probability of each component (sums to 1)
+    caution_share: jax.Array  # float[MIX_SIZE] share of each component's walkers that are
+    #                            cautious at all
     ped_clamp: jax.Array  # bool[] the walker stays on screen (the keyboard's clamp)
     ped_speed: jax.Array  # float[] px per step (heading model)
     ped_turn: jax.Array  # float[] max heading change per step, radians (heading model)
@@ -137,8 +141,10 @@ PARAM_LEAF_SHAPES = {
     "exponents": (3,),
     "goal_bonus": (2,),
     "time_limit": (2,),
-    "walker_low": (WALKER_SIZE,),
-    "walker_high": (WALKER_SIZE,),
+    "walker_low": (MIX_SIZE, WALKER_SIZE),
+    "walker_high": (MIX_SIZE, WALKER_SIZE),
+    "walker_weight": (MIX_SIZE,),
+    "caution_share": (MIX_SIZE,),
 }
 
 

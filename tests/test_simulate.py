@@ -91,8 +91,8 @@ def test_walker_is_the_envs_walker_style():
     assert w.vector().tolist() == [np.float32(w.style()[f]) for f in WALKER_FIELDS]
     params = w.params()
     assert int(params.ped_model) == 2 and bool(params.ped_clamp)
-    assert np.asarray(params.walker_low).tolist() == np.asarray(params.walker_high).tolist() \
-        == w.vector().tolist()
+    for row in (*np.asarray(params.walker_low), *np.asarray(params.walker_high)):
+        assert row.tolist() == w.vector().tolist()  # every mixture component is this walker
     r = make_raters(2, seed=0)[1]
     a = r.walk_draws(4, 50)
     assert a.shape == (50, 4) and a.dtype == np.float32 and (0 <= a).all() and (a < 1).all()

@@ -50,7 +50,7 @@ def ys(path):
 
 def test_style_vector_order_is_walker_fields():
     params = walker_params(jaxcross.paper_params(), {"dart": 5.0, "delay": 3.0})
-    assert np.asarray(params.walker_low).tolist() == [3.0, 0, 0, 0, 0, 0, 0, 5.0, 0]
+    assert np.asarray(params.walker_low)[0].tolist() == [3.0, 0, 0, 0, 0, 0, 0, 5.0, 0]
     with pytest.raises(ValueError, match="unknown walker fields"):
         walker_params(jaxcross.paper_params(), {"speed": 1.0})
 

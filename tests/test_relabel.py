@@ -1,0 +1,136 @@
+"""Phase 2's multi-head learner on relabelled transitions: the relabelled rewards are the env's
+rewards, the heads are plain MLPs, every head learns its own reward, and a quick zoo run gives
+variants that differ in weights and in how they drive."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcross
+from jaxcross import dqn, relabel, trainer
+from jaxcross.presets import make_params, variant_grid
+from jaxcross.types import stack_params
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _random_transitions(params, n: int, seed: int):
+    """``n`` random steps of random states (random car positions and last moves, pedestrians
+    close to the car so collisions happen) under one params; the env's own rewards and info."""
+    rng = np.random.default_rng(seed)
+    states = []
+    for _ in range(n):
+        direction = int(rng.integers(2))
+        _, s = jaxcross.reset_to(jax.random.key(int(rng.integers(1 << 30))), params, direction)
+        car = np.array([rng.integers(0, 600), rng.integers(150, 330)], np.int32)
+        if rng.random() < 0.2:  # next to the goal, so the goal step and its bonus occur
+            car = np.array([585, 265] if direction == 0 else [-55, 185], np.int32)
+        ped = car + rng.integers(-40, 60, 2)
+        states.append(s.replace(car=jnp.asarray(car),
+                                last_move=jnp.asarray(rng.integers(-3, 4, 2), jnp.int32),
+                                ped=jnp.asarray(ped, s.ped.dtype)))
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *states)
+    actions = jnp.asarray(rng.integers(0, 25, n), jnp.int32)
+    keys = jax.random.split(jax.random.key(seed), n)
+    step = jax.vmap(jaxcross.step, in_axes=(0, 0, 0, None))
+    _, before, reward, _, _, info = step(keys, stacked, actions, params)
+    return stacked, reward, info
+
+
+@pytest.mark.parametrize("preset", ["paper", "reference"])
+def test_relabelled_rewards_equal_the_envs_rewards_term_by_term(preset):
+    variants = [make_params(preset, v.theta) for v in variant_grid()[::7]]
+    variants.append(make_params(preset, (0, 0, 0), reward="fixed"))
+    stacked = stack_params(variants)
+    collisions = goals = 0
+    for i, params in enumerate(variants):
+        states, reward, info = _random_transitions(params, 300, seed=i)
+        terms = jnp.stack([info["speed_term"], info["position_term"], info["steering_term"]], -1)
+        flags = jnp.stack([info["collision"], info["offroad"], info["goal"]], -1)
+        # one variant at a time, and all of them at once (the learner's broadcasting path)
+        one = relabel.relabel(terms, flags, states.direction, params)
+        every = relabel.relabel(terms, flags, states.direction, relabel.expand(stacked, 1))
+        np.testing.assert_array_equal(np.asarray(one), np.asarray(reward))
+        np.testing.assert_array_equal(np.asarray(every[i]), np.asarray(reward))
+        collisions += int(info["collision"].sum())
+        goals += int(info["goal"].sum())
+    assert collisions > 20 and goals > 20  # the special rewards were really exercised
+
+
+def test_head_nets_are_the_multi_head_q_values_as_plain_mlps():
+    online = dqn.init_network(jax.random.key(0), (64, 64))
+    heads = relabel.heads_from_net(online, 3)
+    heads["heads"]["kernel"] = heads["heads"]["kernel"] + jax.random.normal(
+        jax.random.key(1), heads["heads"]["kernel"].shape) * 0.1
+    features = jax.random.uniform(jax.random.key(2), (5, 14)) * 400
+    q_all = relabel.all_heads(heads, features)
+    nets = relabel.head_nets(heads)
+    apply = dqn.QNetwork((64, 64)).apply
+    for h in range(3):
+        q = apply(jax.tree.map(lambda x, h=h: x[h], nets), features)
+        np.testing.assert_allclose(np.asarray(q), np.asarray(q_all[:, h]), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(relabel.own_heads(heads, features, jnp.array(
+        [0, 1, 2, 1, 0]))), np.asarray(q_all[jnp.arange(5), jnp.array([0, 1, 2, 1, 0])]),
+        rtol=1e-5, atol=1e-5)
+
+
+def test_every_head_learns_from_the_shared_stream_and_the_heads_diverge():
+    cfg = trainer.LearnerConfig(hidden=(32, 32), envs_per_model=16, buffer_size=4096,
+                                batch_size=64, learning_starts=512, lr=1e-3, lr_end=1e-3,
+                                iterations=600, chunk_iterations=300, n_step=3, max_hold=10)
+    thetas = [(-2, -2, -2), (2, 2, 2), (0, 0, 0)]
+    params = stack_params([make_params("paper", t, pedestrian="mixture") for t in thetas])
+    params = jax.tree.map(lambda x: x[None], params)  # one group of three heads
+    start = relabel.heads_from_net(dqn.init_network(jax.random.key(0), (32, 32)), 3)
+    start = jax.tree.map(lambda x: x[None], start)
+    groups = relabel.init_groups(jnp.stack([jax.random.key(3)]), params, cfg, start)
+    chunk = relabel.make_chunk(cfg, trainer.model_mesh(1))
+    for _ in range(cfg.iterations // cfg.chunk_iterations):
+        groups = chunk(groups, params)
+    groups, report = relabel.take_stats(groups)
+    kernel = np.asarray(groups.online["heads"]["kernel"][0])
+    assert not np.allclose(kernel[0], kernel[1])  # the heads started equal and diverged
+    assert np.all(report["episodes"] > 0)  # every head drove episodes
+    assert np.all(np.isfinite(report["loss"]))
+    torso_moved = np.asarray(groups.online["torso"]["Dense_0"]["kernel"][0]) - np.asarray(
+        start["torso"]["Dense_0"]["kernel"][0])
+    assert np.abs(torso_moved).max() > 1e-4
+
+
+def test_quick_zoo_variants_differ_in_weights_and_trajectories(tmp_path):
+    run = tmp_path / "run"
+    result = subprocess.run([sys.executable, "train.py", "--quick", "--out", str(run),
+                             "--no-progress"], cwd=ROOT, capture_output=True, text=True,
+                            timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    from jaxcross.zoo import load
+
+    zoo = load(run)
+    a, b = zoo.model("0.33_0.33_0.33"), zoo.model("3.0_3.0_3.0")
+    i, j = zoo.names.index("0.33_0.33_0.33"), zoo.names.index("3.0_3.0_3.0")
+    last = f"layer{len(zoo.network['layers']) - 2}.weight"
+    assert not np.array_equal(zoo.weights[last][i], zoo.weights[last][j])
+    params = make_params("paper", (0, 0, 0), pedestrian="mixture")
+    differ = 0
+    for seed in range(8):
+        paths = []
+        for net in (a, b):
+            obs, state = jaxcross.reset_to(jax.random.key(seed), params, seed % 2)
+            path = []
+            for t in range(150):
+                action = net.act(np.asarray(obs.features), np.asarray(obs.action_mask))
+                obs, state, _, term, trunc, _ = jaxcross.step(
+                    jax.random.fold_in(jax.random.key(seed), t), state, action, params)
+                path.append(np.asarray(state.car).tolist())
+                if term or trunc:
+                    break
+            paths.append(path)
+        differ += paths[0] != paths[1]
+    assert differ >= 1
