@@ -105,7 +105,11 @@ class TrainConfig:
     selections: int = 12
     """Best-weights selections per phase, evenly spaced, the last at the end."""
     eval_episodes: int = 1000
-    """Greedy evaluation episodes per direction per model."""
+    """Greedy evaluation episodes per direction per model, against the training pedestrian."""
+    suite_episodes: int = 100
+    """Greedy episodes per direction per model for each pedestrian of the evaluation suite
+    (presets.SUITE and the adversarial "darts") in evaluation.json; 0 skips it.
+    benchmarks/zoo_quality.py runs the suite at full size."""
     chunk_iterations: int = 500
     """Iterations per jitted call; progress, metrics and checkpoints happen between calls."""
     checkpoint_every_s: float = 60.0
@@ -130,7 +134,8 @@ class TrainConfig:
         """A smoke-test budget: the whole pipeline in about a minute."""
         small = dict(base_iterations=3_000, finetune_iterations=1_000, finetune_envs=16,
                      finetune_warmup=100,
-                     buffer_size=8_192, eval_episodes=50, chunk_iterations=250,
+                     buffer_size=8_192, eval_episodes=50, suite_episodes=10,
+                     chunk_iterations=250,
                      select_episodes=8, selections=2)
         return cls(**{**small, **overrides})
 

@@ -44,15 +44,17 @@ class VariantTable(NamedTuple):
     """The rewards of V variants of one preset, for ``variant_step_rewards``."""
 
     params: EnvParams  # stacked [V]
+    shared: EnvParams  # the leaves every variant shares (all but exponents and goal bonus)
     exponents: jax.Array  # float [3, 5]: the exponent of θ = −2..2 per term
-    index: jax.Array  # int32 [V, 3]: each variant's θ + 2 per term
+    select: jax.Array | None  # float [V, 125] one-hot: variant v's cell of the θ grid (speed
+    #                            slowest); None when the variants are the whole grid in order
     goal_p: jax.Array  # float []: the preset's goal-step p (NaN: no swap), the same for all
 
 
 def variant_table(preset: str, thetas: Sequence[Sequence[int]]) -> VariantTable:
     """The shaped rewards of the θ triples ``thetas`` in ``preset``."""
     params = stack_params([make_params(preset, tuple(t), reward="shaped") for t in thetas])
-    index = np.asarray(thetas, np.int32) + 2
+    index = np.asarray(thetas, np.int32).reshape(-1, 3) + 2
     dtype = params.exponents.dtype
     exponents = jnp.asarray(np.tile(theta_to_exponent(np.asarray(THETAS)), (3, 1)), dtype)
     gathered = np.asarray(exponents)[np.arange(3)[None, :], index]
@@ -61,31 +63,47 @@ def variant_table(preset: str, thetas: Sequence[Sequence[int]]) -> VariantTable:
     goal_p = np.asarray(params.goal_p_value)
     if not (np.all(np.isnan(goal_p)) or np.all(goal_p == goal_p[0])):
         raise ValueError("variants of one table must share the goal-step p")
-    return VariantTable(params, exponents, jnp.asarray(index), jnp.asarray(goal_p[0], dtype))
+    for name in EnvParams.__dataclass_fields__:
+        leaf = np.asarray(getattr(params, name))
+        if name not in ("exponents", "goal_bonus") and not (
+                (leaf == leaf[:1]) | (np.isnan(leaf) & np.isnan(leaf[:1]))).all():
+            raise ValueError(f"variants of one table must share EnvParams.{name}")
+    shared = jax.tree.map(lambda x: x[0], params)
+    cell = (index[:, 0] * 5 + index[:, 1]) * 5 + index[:, 2]
+    grid = np.array_equal(cell, np.arange(125))
+    select = None if grid else jnp.asarray(np.eye(125)[cell], dtype)
+    return VariantTable(params, shared, exponents, select, jnp.asarray(goal_p[0], dtype))
 
 
 def variant_step_rewards(table: VariantTable, terms, *, collision, offroad, goal,
                          direction) -> jax.Array:
     """float [V]: one step's reward under every variant of ``table``, equal to
     ``jaxcross.reward.step_reward`` of each variant's params. ``terms``: (speed, position,
-    steering) of the step (the env's ``info`` terms)."""
-    p = table.params
+    steering) of the step (the env's ``info`` terms).
+
+    The utility of all 125 cells of the θ grid is a broadcast sum of the 15 powered terms
+    (with the linear NaN fallback), picked per variant by a one-hot product unless the variants
+    are the grid itself; the penalties and the goal step (shared by the variants of a preset)
+    and the bonus follow — no gathers, which are slow in a vmapped loop on a CPU."""
+    p = table.shared
     speed, position, steering = (jnp.asarray(t, table.exponents.dtype) for t in terms)
     swap = goal & ~jnp.isnan(table.goal_p)
     position = jnp.where(swap, table.goal_p, position)
-    powered = jnp.power(jnp.stack([speed, position, steering])[:, None], table.exponents)
-    utility = ((powered[0, table.index[:, 0]] - 1.0) + (powered[1, table.index[:, 1]] - 1.0)
-               + (powered[2, table.index[:, 2]] - 1.0))
+    powered = jnp.power(jnp.stack([speed, position, steering])[:, None], table.exponents) - 1.0
+    utility = (powered[0][:, None, None] + powered[1][None, :, None]) + powered[2][None, None, :]
     linear = speed + position + steering - 3.0
-    shaped = jnp.where(jnp.isnan(utility), linear, utility)
+    shaped = jnp.where(jnp.isnan(utility), linear, utility).reshape(125)
+    if table.select is not None:  # finite values: a one-hot product picks them exactly
+        shaped = table.select @ shaped
     base = jnp.where(p.shaped, shaped, p.fixed_step_reward)
     reward = base + jnp.where(offroad, p.offroad_cost, 0.0)
     hit = collision & ~(offroad & p.offroad_masks_collision)
     reward = jnp.where(hit, p.collision_reward, reward)
     fixed_goal = goal & ~p.shaped & ~jnp.isnan(p.fixed_goal_reward)
     reward = jnp.where(fixed_goal, p.fixed_goal_reward, reward)
-    bonus = jnp.where(goal & ~hit, p.goal_bonus[:, direction], 0.0)
-    return reward + bonus
+    bonus = jnp.where(direction == 0, table.params.goal_bonus[:, 0],
+                      table.params.goal_bonus[:, 1])
+    return reward + jnp.where(goal & ~hit, bonus, 0.0)
 
 
 class CrossReturns(NamedTuple):

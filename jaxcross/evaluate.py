@@ -23,6 +23,11 @@ previous move's), ``goal_rate_by_direction``; with the adversarial check also
     python -m jaxcross.evaluate ZOO --preset paper --episodes 1000 --json OUT.json
     python -m jaxcross.evaluate ZOO --pedestrians suite,darts --json OUT.json --plot OUT.png
     python -m jaxcross.evaluate ZOO --cross --episodes 200 --json OUT.json --plot OUT.png
+
+JSON (non-finite numbers as strings): every file has ``zoo``, ``preset``,
+``episodes_per_direction`` and ``seed``; then ``{"pedestrian", "models": {model: metrics}}``,
+``{"pedestrians": {pedestrian: {model: metrics}}}``, or the cross-evaluation's result
+(``jaxcross.crosseval.cross_evaluate_layers``).
 """
 
 from __future__ import annotations
@@ -280,6 +285,9 @@ def dash_escapable(car, ped, *, direction: int, time: int = 0, time_limit: int |
     x0, y0 = int(car[0]) + CAR_W // 2, int(car[1]) + CAR_H // 2
     if not (0 <= x0 < SCREEN_W and 0 <= y0 < SCREEN_H):
         raise ValueError(f"the car's centre {x0, y0} is off the screen")
+    left, top = int(car[0]), int(car[1])
+    if left + CAR_W <= px or left >= px + PED_W or top >= py + PED_H:
+        return True  # beside the pedestrian's column or below it: standing still is safe
     cells[y0, x0] = True
     box = [x0, x0 + 1, y0, y0 + 1]  # columns [box0, box1), rows [box2, box3) that may be set
     last = int(np.ceil(py / 2.0)) + 1  # from then on the pedestrian stands at y = 0

@@ -14,8 +14,8 @@ import jax
 import numpy as np
 
 from jaxcross import dqn, relabel, runner, trainer, zoo
-from jaxcross.evaluate import evaluate_layers, strict_json
-from jaxcross.presets import make_params, theta_to_exponent, variant_grid
+from jaxcross.evaluate import evaluate_layers, evaluate_suite, strict_json
+from jaxcross.presets import SUITE, make_params, theta_to_exponent, variant_grid
 from jaxcross.types import stack_params
 
 TERMS = ("speed", "position", "steering")
@@ -183,12 +183,16 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     specs = [base_specs[1], *variant_specs]
     layers = [(weights[f"layer{i}.weight"], weights[f"layer{i}.bias"])
               for i in range(len(cfg.hidden) + 1)]
-    metrics = evaluate_layers(
-        [(jax.numpy.asarray(w), jax.numpy.asarray(b)) for w, b in layers],
-        jax.numpy.asarray(dqn.INPUT_SHIFT), jax.numpy.asarray(dqn.INPUT_SCALE),
-        _params(specs, cfg.preset, cfg.pedestrian), episodes=cfg.eval_episodes,
-        seed=cfg.seed + 1,
-    )
+    jlayers = [(jax.numpy.asarray(w), jax.numpy.asarray(b)) for w, b in layers]
+    shift, scale = jax.numpy.asarray(dqn.INPUT_SHIFT), jax.numpy.asarray(dqn.INPUT_SCALE)
+    metrics = evaluate_layers(jlayers, shift, scale, _params(specs, cfg.preset, cfg.pedestrian),
+                              episodes=cfg.eval_episodes, seed=cfg.seed + 1)
+    suite = {}
+    if cfg.suite_episodes > 0:
+        rows = evaluate_suite(jlayers, shift, scale, _params(specs, cfg.preset),
+                              [*SUITE, "darts"], episodes=cfg.suite_episodes, seed=cfg.seed + 1)
+        suite = {ped: {s.name: m for s, m in zip(specs, ms, strict=True)}
+                 for ped, ms in rows.items()}
     steps = {"base": base_cfg.iterations * base_cfg.envs_per_model,
              "finetune": ft_cfg.iterations * ft_cfg.envs_per_model}
     models_meta = [_model_entry(s, m, steps) for s, m in zip(specs, metrics, strict=True)]
@@ -199,8 +203,11 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
            "params": _env_summary(cfg.preset)}
     zoo.save(run_dir, weights, models_meta, network=network, env=env,
              extra={"config": dataclasses.asdict(cfg)})
-    _write_json(run_dir / "evaluation.json", {m["name"]: m["evaluation"] for m in models_meta})
-    _figures(run_dir, models_meta)
+    _write_json(run_dir / "evaluation.json", {
+        "pedestrian": cfg.pedestrian, "episodes_per_direction": cfg.eval_episodes,
+        "models": {m["name"]: m["evaluation"] for m in models_meta},
+        "suite_episodes_per_direction": cfg.suite_episodes, "pedestrians": suite})
+    _figures(run_dir, models_meta, suite)
     return _summary(models_meta)
 
 
@@ -231,13 +238,18 @@ def _write_json(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
-def _figures(run_dir: Path, models_meta: list[dict]) -> None:
+def _figures(run_dir: Path, models_meta: list[dict], suite: dict) -> None:
     from jaxcross import plots
 
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()
             if line.strip()]
     plots.plot_learning_curves(rows, run_dir / "learning_curves.png")
     plots.plot_variant_heatmaps(models_meta, run_dir / "variant_heatmaps.png")
+    episodes = models_meta[0]["evaluation"]["episodes"]
+    plots.plot_variant_behaviour(models_meta, run_dir / "variant_behaviour.png",
+                                 title=f"Behaviour by θ ({episodes} greedy episodes per model)")
+    if suite:
+        plots.plot_pedestrian_suite(suite, run_dir / "pedestrian_suite.png")
 
 
 def _summary(models_meta: list[dict]) -> list[str]:

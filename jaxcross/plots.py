@@ -356,7 +356,12 @@ def plot_pedestrian_suite(suite: Mapping[str, Mapping[str, Mapping]], path,
         ax.set_xlim(-0.5, len(names) - 0.5)
         ax.set_ylabel(f"{label} rate")
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper left", fontsize=8, ncols=4)
+    handles = {}
+    for ax in axes:
+        for handle, text in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(text, handle)
+    fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncols=4,
+               fontsize=9)
     axes[-1].set_xticks(x, names, rotation=20, ha="right")
     axes[-1].set_xlabel("pedestrian")
     return save_figure(fig, path)

@@ -27,11 +27,14 @@ GRID = [v.theta for v in variant_grid()]
 
 
 @pytest.mark.parametrize("preset", ["paper", "reference"])
-def test_variant_step_rewards_equal_step_reward_of_every_variant(preset):
-    """All 125 variants' rewards of one step, against ``step_reward`` of each variant's params:
-    on/off road, collisions (−∞ in reference, the −1 off-road quirk), goal steps (the swapped
-    p, the bonus), negative p under fractional exponents (the NaN fallback), both directions."""
-    table = ce.variant_table(preset, GRID)
+@pytest.mark.parametrize("every", [1, 7])
+def test_variant_step_rewards_equal_step_reward_of_every_variant(preset, every):
+    """All 125 variants' rewards of one step (or every 7th variant: a table that is not the
+    grid), against ``step_reward`` of each variant's params: on/off road, collisions (−∞ in
+    reference, the −1 off-road quirk), goal steps (the swapped p, the bonus), negative p under
+    fractional exponents (the NaN fallback), both directions."""
+    table = ce.variant_table(preset, GRID[::every])
+    assert (table.select is None) == (every == 1)
     rng = np.random.default_rng(1)
     fn = jax.jit(ce.variant_step_rewards)
     want_fn = jax.jit(jax.vmap(
@@ -126,11 +129,11 @@ def test_paired_rule_on_hand_made_numbers():
 
 
 def test_cross_statistics_on_hand_made_returns():
-    """Three policies, three rewards, four episodes. Under R0 π0 beats π1 and ties π2; under R1
-    π1 loses to π2; under R2 π2 beats both. A −∞ return (π0 under R2 in episode 0) loses to
-    any finite one and leaves no NaN."""
+    """Three policies, three rewards, four episodes. Under R0 π0 beats π1 and ties π2 (its
+    lead is more than 1 but not 2 standard errors); under R1 π1 loses to π2; under R2 π2 beats
+    both. A −∞ return (π0 under R2 in episode 0) loses to any finite one and leaves no NaN."""
     r = np.zeros((3, 3, 4))
-    r[0, 0], r[1, 0], r[2, 0] = [5, 5, 5, 5], [1, 1, 1, 1], [6, 4, 6, 4]
+    r[0, 0], r[1, 0], r[2, 0] = [5, 5, 5, 5], [1, 1, 1, 1], [4, 4, 4, 5.5]
     r[0, 1], r[1, 1], r[2, 1] = [0, 0, 0, 0], [2, 2, 2, 2], [3, 3, 3, 3]
     r[0, 2], r[1, 2], r[2, 2] = [-np.inf, 0, 0, 0], [0, 0, 0, 0], [1, 1, 1, 1]
     collided = np.zeros((3, 4), bool)
@@ -147,9 +150,13 @@ def test_cross_statistics_on_hand_made_returns():
     assert s["mean_return"][0, 2] == pytest.approx(value / 4)
     # collision-free: π0's collided episode is dropped from every pair with π0
     assert s["outcome_collision_free"][2].tolist() == [1, 1, 0]
-    # best by mean return: R0 a tie of π0 and π2 (both count), R1 and R2 π2
+    # best by mean return: R0 π0, R1 and R2 π2
     assert ce.best_policies(s["mean_return"], ["a", "b", "c"]) == [
-        {"policy": "c", "rewards": 3}, {"policy": "a", "rewards": 1}]
+        {"policy": "c", "rewards": 2}, {"policy": "a", "rewards": 1}]
+    tied = r.copy()
+    tied[2, 0] = 5.0  # exact ties of the best mean all count
+    assert ce.best_policies(ce.cross_statistics(tied, collided)["mean_return"],
+                            ["a", "b", "c"])[0] == {"policy": "c", "rewards": 3}
 
 
 def test_identical_copies_tie(shared_data, tmp_path):
