@@ -41,7 +41,7 @@ def phase_throughput(cfg: TrainConfig, phase: str, chunks: int) -> dict:
     specs = pipeline._padded(base if phase == "base" else variants)
     lc = pipeline.learner_config(cfg, phase)
     mesh = trainer.model_mesh()
-    params = trainer.shard_models(pipeline._params(specs, cfg.preset), mesh)
+    params = trainer.shard_models(pipeline._params(specs, cfg), mesh)
     models = trainer.shard_models(
         trainer.init_models(pipeline._keys(cfg.seed, 1, specs), params, lc), mesh)
     chunk = trainer.make_chunk(lc, mesh)

@@ -172,7 +172,7 @@ class App:
         self.viewport = Renderer.viewport(self.window_size)
         self.clock = pygame.time.Clock()
         renderer = Renderer()
-        live.warm_up(env_params(self.config, _linear_plan()))
+        live.warm_up(env_params(self.config, _linear_plan(), self.zoo.observes_motion))
         try:
             if self.session is None:
                 self.show(screens.IdDialog(self._check_id))
@@ -199,7 +199,8 @@ class App:
         self.show(screens.TextPage("leadin", f"Trial {plan.trial} of {n}",
                                    "Walk the pedestrian across when you are ready.",
                                    "press SPACE to start"))
-        episode = live.LiveEpisode(env_params(self.config, plan), self._driver(plan, live),
+        params = env_params(self.config, plan, self.zoo.observes_motion)
+        episode = live.LiveEpisode(params, self._driver(plan, live),
                                    ped_control="keyboard", colour=plan.colour,
                                    direction=plan.direction, seed=plan.seed)
         trajectory, started, ended = self.show(

@@ -96,18 +96,14 @@ DEFAULT_MODEL = "1.0_1.0_1.0"
 
 
 def _load_models(zoo_path: str, names) -> list[tuple]:
-    """``(network, info)`` of each named model of one zoo (loaded once)."""
+    """``(network, info, observes_motion)`` of each named model of one zoo (loaded once)."""
     from jaxcross import zoo as zoo_mod  # numpy-only loader
 
     try:
         zoo = zoo_mod.load(zoo_path)
-        return [(zoo.model(name), zoo.info(name)) for name in names]
+        return [(zoo.model(name), zoo.info(name), zoo.observes_motion) for name in names]
     except zoo_mod.ZooError as e:
         raise ReplayError(str(e)) from None
-
-
-def _load_model(zoo_path: str, name: str):
-    return _load_models(zoo_path, [name])[0]
 
 
 def _load_drives(spec: str):
@@ -142,14 +138,15 @@ def _check(args) -> None:
             raise ReplayError("--walker names the random pedestrian; it has no keyboard one")
 
 
-def _model_params(info, args):
-    """The env params a zoo model plays in: its reward, the preset, the chosen pedestrian."""
+def _model_params(info, args, observe_motion: bool):
+    """The env params a zoo model plays in: its reward, the preset, the chosen pedestrian and
+    the observation its zoo expects."""
     from jaxcross.presets import make_params
 
     preset = args.preset or "paper"
-    if info.reward == "fixed" or info.theta is None:
-        return make_params(preset, (0, 0, 0), "fixed", pedestrian=args.walker)
-    return make_params(preset, info.theta, "shaped", pedestrian=args.walker)
+    fixed = info.reward == "fixed" or info.theta is None
+    return make_params(preset, (0, 0, 0) if fixed else info.theta, "fixed" if fixed else "shaped",
+                       pedestrian=args.walker, observe_motion=observe_motion)
 
 
 def _episode_setups(args) -> list[tuple[int, int, str]]:
@@ -185,8 +182,8 @@ def plan(args) -> list[Callable]:
     factories = []
     if args.zoo is not None:
         names = args.compare or [args.model or DEFAULT_MODEL]
-        models = [(net, info, _model_params(info, args))
-                  for net, info in _load_models(args.zoo, names)]
+        models = [(net, info, _model_params(info, args, motion))
+                  for net, info, motion in _load_models(args.zoo, names)]
         for setup in _episode_setups(args):
 
             def make(setup=setup):

@@ -349,13 +349,15 @@ def check_zoo(zoo, config: SessionConfig) -> None:
                          f"(all 125 θ variants and 'fixed'): {shown}")
 
 
-def env_params(config: SessionConfig, plan: TrialPlan):
+def env_params(config: SessionConfig, plan: TrialPlan, observe_motion: bool = False):
     """The ``EnvParams`` a trial runs in: the preset, the model's θ/reward (rewards are only
-    shown to researchers; the dynamics are the same for all), capped at ``max_steps``."""
+    shown to researchers; the dynamics are the same for all), the observation the zoo expects
+    (``Zoo.observes_motion``), capped at ``max_steps``."""
     from jaxcross.presets import make_params
 
     reward = "fixed" if plan.trial_type == "fixed" else "shaped"
-    params = make_params(config.preset, plan.theta or LINEAR, reward)
+    params = make_params(config.preset, plan.theta or LINEAR, reward,
+                         observe_motion=observe_motion)
     return cap_steps(params, config.max_steps)
 
 

@@ -33,6 +33,10 @@ class TrainConfig:
     random style — start delay, slow, pauses, sidesteps, kerb waits, caution, staying on
     screen — or the paper's steady walk), "preset" (the preset's own), or any name of
     jaxcross.presets.PEDESTRIANS."""
+    observe_motion: bool = True
+    """The models see the pedestrian's last displacement in the observation's unused slot
+    (EnvParams.observe_motion), so a pedestrian who stands and one who walks look different.
+    Recorded in the manifest; everything that runs the zoo sets it from there."""
     seed: int = 0
     """Master seed: every key of the run derives from it."""
     seeds_per_variant: int = 1

@@ -61,7 +61,9 @@ def observe(state: EnvState) -> Observation:
     features = jnp.concatenate(
         [
             state.car.astype(jnp.float32),
-            jnp.array([CAR_W, CAR_H, 0, 0, 0, 0], jnp.float32),
+            jnp.array([CAR_W, CAR_H], jnp.float32),
+            state.ped_motion.astype(jnp.float32),
+            jnp.zeros(2, jnp.float32),
             ped.astype(jnp.float32),
             dynamics.goal_point(state.direction).astype(jnp.float32),
         ]
@@ -90,6 +92,7 @@ def initial_state(direction, ped, params: EnvParams, *, kind=None, walker=None) 
         ped_side=jnp.zeros((), jnp.int32),
         ped_kerb=jnp.array(False),
         ped_go=jnp.array(False),
+        ped_motion=jnp.zeros(2, _float()),
     )
 
 
@@ -152,7 +155,9 @@ def advance(state: EnvState, action, walked: dynamics.PedMove, params: EnvParams
 
     shown = state.replace(car=car, last_move=move, ped=ped, ped_heading=walked.heading, time=time,
                           ped_pause=walked.pause, ped_side=walked.side, ped_kerb=walked.kerb,
-                          ped_go=walked.go)
+                          ped_go=walked.go,
+                          ped_motion=jnp.where(params.observe_motion & state.ped_present,
+                                               ped - state.ped, 0.0).astype(state.ped.dtype))
     obs = observe(shown)
     stays = dynamics.ped_fully_on_screen(ped) | terminated | truncated
     next_state = shown.replace(ped_present=state.ped_present & stays)

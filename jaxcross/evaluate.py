@@ -418,17 +418,20 @@ def selection_score(metrics: dict, collision_value: float) -> float:
     return (1.0 - rate) * safe + rate * collision_value
 
 
-def params_for_models(models: Sequence, preset: str, pedestrian: str | None = None) -> EnvParams:
+def params_for_models(models: Sequence, preset: str, pedestrian: str | None = None,
+                      observe_motion: bool = False) -> EnvParams:
     """Stacked env params for zoo models (``jaxcross.zoo.ModelInfo``), by reward kind and θ,
     with the preset's own pedestrian or a named one."""
     rows = []
     for m in models:
         if m.reward == "fixed":
-            rows.append(make_params(preset, (0, 0, 0), reward="fixed", pedestrian=pedestrian))
+            rows.append(make_params(preset, (0, 0, 0), reward="fixed", pedestrian=pedestrian,
+                                    observe_motion=observe_motion))
         else:
             theta = m.theta if m.theta is not None else (0, 0, 0)
             theta_to_exponent(np.asarray(theta))  # validates
-            rows.append(make_params(preset, theta, reward="shaped", pedestrian=pedestrian))
+            rows.append(make_params(preset, theta, reward="shaped", pedestrian=pedestrian,
+                                    observe_motion=observe_motion))
     return stack_params(rows)
 
 
@@ -446,7 +449,7 @@ def evaluate_zoo(zoo, preset: str, *, episodes: int = 1000, seed: int = 0,
                  pedestrian: str | None = None) -> dict[str, dict]:
     """Metrics per model name for a loaded ``jaxcross.zoo.Zoo``."""
     layers, shift, scale = zoo_layers(zoo)
-    params = params_for_models(zoo.models, preset, pedestrian)
+    params = params_for_models(zoo.models, preset, pedestrian, zoo.observes_motion)
     results = evaluate_layers(layers, shift, scale, params, episodes=episodes, seed=seed)
     return {m.name: r for m, r in zip(zoo.models, results, strict=True)}
 
@@ -455,7 +458,7 @@ def evaluate_zoo_suite(zoo, preset: str, pedestrians: Sequence[str], *, episodes
                        seed: int = 0) -> dict[str, dict[str, dict]]:
     """{pedestrian: {model name: metrics}} for a loaded zoo (``evaluate_suite``)."""
     layers, shift, scale = zoo_layers(zoo)
-    params = params_for_models(zoo.models, preset)
+    params = params_for_models(zoo.models, preset, observe_motion=zoo.observes_motion)
     suite = evaluate_suite(layers, shift, scale, params, pedestrians, episodes=episodes,
                            seed=seed)
     return {ped: {m.name: r for m, r in zip(zoo.models, rows, strict=True)}

@@ -72,10 +72,13 @@ def _padded(specs: list[ModelSpec], multiple: int | None = None) -> list[ModelSp
     return specs + [specs[-1]] * (n - len(specs))
 
 
-def _params(specs: list[ModelSpec], preset: str, pedestrian: str = "preset"):
-    ped = None if pedestrian == "preset" else pedestrian
-    return stack_params([make_params(preset, s.theta, reward=s.reward, pedestrian=ped)
-                         for s in specs])
+def _params(specs: list[ModelSpec], cfg, pedestrian: str | None = None):
+    """Stacked params of ``specs`` in the run's preset and observation, with the training
+    pedestrian (or ``pedestrian``: "preset" for the preset's own)."""
+    name = cfg.pedestrian if pedestrian is None else pedestrian
+    ped = None if name == "preset" else name
+    return stack_params([make_params(cfg.preset, s.theta, reward=s.reward, pedestrian=ped,
+                                     observe_motion=cfg.observe_motion) for s in specs])
 
 
 def _keys(seed: int, phase: int, specs: list[ModelSpec]) -> jax.Array:
@@ -148,7 +151,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     # Phase 1: base shaped + fixed, from scratch.
     base_cfg = learner_config(cfg, "base")
     specs = _padded(base_specs)
-    params = _params(specs, cfg.preset, cfg.pedestrian)
+    params = _params(specs, cfg)
     models = trainer.init_models(_keys(cfg.seed, 1, specs), params, base_cfg)
     _, kept = runner.run_phase("base", models, params, base_cfg,
                                model_names=[s.name for s in base_specs],
@@ -163,7 +166,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     groups = trainer.pad_to_devices(cfg.finetune_groups, len(jax.devices()))
     specs = _padded(variant_specs, groups)
     heads = len(specs) // groups
-    flat = _params(specs, cfg.preset, cfg.pedestrian)
+    flat = _params(specs, cfg)
     params = jax.tree.map(lambda x: x.reshape(groups, heads, *x.shape[1:]), flat)
     start = relabel.heads_from_net(jax.tree.map(jax.numpy.asarray, base_online), heads)
     start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
@@ -185,11 +188,11 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
               for i in range(len(cfg.hidden) + 1)]
     jlayers = [(jax.numpy.asarray(w), jax.numpy.asarray(b)) for w, b in layers]
     shift, scale = jax.numpy.asarray(dqn.INPUT_SHIFT), jax.numpy.asarray(dqn.INPUT_SCALE)
-    metrics = evaluate_layers(jlayers, shift, scale, _params(specs, cfg.preset, cfg.pedestrian),
+    metrics = evaluate_layers(jlayers, shift, scale, _params(specs, cfg),
                               episodes=cfg.eval_episodes, seed=cfg.seed + 1)
     suite = {}
     if cfg.suite_episodes > 0:
-        rows = evaluate_suite(jlayers, shift, scale, _params(specs, cfg.preset),
+        rows = evaluate_suite(jlayers, shift, scale, _params(specs, cfg, "preset"),
                               [*SUITE, "darts"], episodes=cfg.suite_episodes, seed=cfg.seed + 1)
         suite = {ped: {s.name: m for s, m in zip(specs, ms, strict=True)}
                  for ped, ms in rows.items()}
@@ -200,6 +203,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
                "layers": [14, *cfg.hidden, 25],
                "input_shift": dqn.INPUT_SHIFT.tolist(), "input_scale": dqn.INPUT_SCALE.tolist()}
     env = {"preset": cfg.preset, "pedestrian": cfg.pedestrian,
+           "observe_motion": cfg.observe_motion,
            "params": _env_summary(cfg.preset)}
     zoo.save(run_dir, weights, models_meta, network=network, env=env,
              extra={"config": dataclasses.asdict(cfg)})

@@ -12,8 +12,9 @@ Observation layout (raw pixels, as the original simulator)::
 
     [car left, car top, 60, 30,  0, 0, 0, 0,  ped left, ped top, 16, 25,  goal x, goal y]
 
-The four zeros are an unused second-vehicle slot; the pedestrian block is all zeros once the
-pedestrian has left the screen.
+The four zeros are an unused second-vehicle slot — with ``EnvParams.observe_motion`` its first
+two numbers are the pedestrian's last displacement (dx, dy) in px; the pedestrian block is all
+zeros once the pedestrian has left the screen.
 
 Actions: ``a < 24`` moves in direction ``a % 8`` at speed ``a // 8 + 1`` px; 24 is the no-op.
 """
@@ -98,6 +99,8 @@ class EnvState:
     ped_side: jax.Array  # int32[] signed steps left of its current sideways run
     ped_kerb: jax.Array  # bool[] the walker has reached the kerb (its kerb wait is spent)
     ped_go: jax.Array  # bool[] a darting walker has started its dash
+    ped_motion: jax.Array  # float[2] the pedestrian's last displacement as observed (zeros
+    #                         unless EnvParams.observe_motion)
 
 
 @struct.dataclass
@@ -131,6 +134,9 @@ class EnvParams:
     caution_share: jax.Array  # float[MIX_SIZE] share of each component's walkers that are
     #                            cautious at all
     ped_clamp: jax.Array  # bool[] the walker stays on screen (the keyboard's clamp)
+    observe_motion: jax.Array  # bool[] the observation's unused second-vehicle slot shows the
+    #                             pedestrian's last displacement (dx, dy): a standing pedestrian
+    #                             and a walking one look different (off: the original's zeros)
     ped_speed: jax.Array  # float[] px per step (heading model)
     ped_turn: jax.Array  # float[] max heading change per step, radians (heading model)
     ped_max_heading: jax.Array  # float[] bound on |heading| around "up", radians (heading model)

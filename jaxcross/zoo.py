@@ -194,6 +194,13 @@ class Zoo:
         return [m.name for m in self.models]
 
     @property
+    def observes_motion(self) -> bool:
+        """Whether the models expect the pedestrian's last displacement in the observation's
+        unused slot (``EnvParams.observe_motion``): the manifest's ``env.observe_motion``;
+        False for the published zoo and zoos trained before it existed."""
+        return bool((self.manifest.get("env") or {}).get("observe_motion", False))
+
+    @property
     def network(self) -> dict:
         return self.manifest["network"]
 

@@ -223,3 +223,20 @@ def test_darting_walker_stands_at_the_kerb_until_the_car_is_close_then_walks_eve
     # not darting before it reaches the kerb: the duty cycle as usual
     params, state = walker({"duty": 0.5, "dart": dart}, car=(SPAWN_X, 200))
     assert ys(run(params, state, [draw(duty=0.9), draw(duty=0.1)])[0]) == [SPAWN_Y, SPAWN_Y - 2]
+
+
+def test_motion_observation_shows_the_pedestrians_last_displacement_only_when_asked():
+
+    style = {"duty": 1.0, "side_rate": 0.0}
+    for motion in (False, True):
+        base = jaxcross.make_params("paper", observe_motion=motion)
+        params = walker_params(base, style)
+        state = jaxcross.initial_state(0, jnp.asarray(jaxcross.KEYBOARD_SPAWN), params,
+                                       kind=2, walker=walker_params(base, style).walker_low[0])
+        obs, state, *_ = jaxcross.step_with_draws(state, 24, np.full(4, 0.5, np.float32), params)
+        expected = [0.0, -2.0] if motion else [0.0, 0.0]  # walked 2 px up
+        assert np.asarray(obs.features[4:8]).tolist() == [*expected, 0.0, 0.0]
+        for _ in range(3):  # a standing pedestrian shows (0, 0)
+            obs, state, *_ = jaxcross.step_with_pedestrian(state, 24, np.zeros(2), params)
+        assert np.asarray(obs.features[4:6]).tolist() == [0.0, 0.0]
+    assert not bool(jaxcross.paper_params().observe_motion)  # the published models' layout
