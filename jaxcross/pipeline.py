@@ -14,7 +14,13 @@ import jax
 import numpy as np
 
 from jaxcross import dqn, relabel, runner, trainer, zoo
-from jaxcross.evaluate import evaluate_layers, evaluate_suite, strict_json
+from jaxcross.evaluate import (
+    evaluate_layers,
+    evaluate_suite,
+    quality_gate,
+    strict_json,
+    suite_summary,
+)
 from jaxcross.presets import SUITE, make_params, theta_to_exponent, variant_grid
 from jaxcross.types import stack_params
 
@@ -131,6 +137,20 @@ def snapshot_score(metrics: dict) -> float:
     return float(style - UNSAFE_PENALTY * excess)
 
 
+FIXED_HEAD = "fixed#head"  # the fixed reward's phase-2 head, in metrics.jsonl
+
+
+def _better_fixed(cfg, from_scratch, head):
+    """The exported fixed-reward model: phase 1's (trained from scratch) or phase 2's fixed
+    head on the shared torso, whichever scores higher on the held-out selection episodes."""
+    if cfg.select_episodes <= 0:
+        return head
+    spec = ModelSpec("fixed", "fixed", (0, 0, 0))
+    both = jax.tree.map(lambda a, b: np.stack([a, b]), from_scratch, head)
+    scores = _selector(cfg, _params([spec, spec], cfg))(both)
+    return head if scores[1] >= scores[0] else from_scratch
+
+
 def to_zoo_layers(online) -> dict[str, np.ndarray]:
     """Stacked flax Dense params → zoo tensors in PyTorch layout (weight [M, out, in])."""
     dense = online["params"]
@@ -161,10 +181,12 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     del models
 
     # Phase 2: every variant a head of a multi-head net started from the base weights, every
-    # transition relabelled with every head's reward (jaxcross.relabel).
+    # transition relabelled with every head's reward (jaxcross.relabel); one more head learns
+    # the fixed reward on the shared torso.
     ft_cfg = learner_config(cfg, "finetune")
     groups = trainer.pad_to_devices(cfg.finetune_groups, len(jax.devices()))
-    specs = _padded(variant_specs, groups)
+    head_specs = [*variant_specs, ModelSpec(FIXED_HEAD, "fixed", (0, 0, 0))]
+    specs = _padded(head_specs, groups)
     heads = len(specs) // groups
     flat = _params(specs, cfg)
     params = jax.tree.map(lambda x: x.reshape(groups, heads, *x.shape[1:]), flat)
@@ -172,11 +194,13 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
     group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
     models = relabel.init_groups(_keys(cfg.seed, 2, group_specs), params, ft_cfg, start)
+    select = _selector(cfg, flat)
     _, kept = runner.run_phase("finetune", models, params, ft_cfg,
-                               model_names=[s.name for s in variant_specs],
-                               select=_selector(cfg, flat), learner=relabel.LEARNER,
-                               **common)
+                               model_names=[s.name for s in head_specs],
+                               select=select, learner=relabel.LEARNER, **common)
     variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), kept)
+    fixed_head = jax.tree.map(lambda x: np.asarray(x[len(variant_specs)]), kept)
+    fixed_online = _better_fixed(cfg, fixed_online, fixed_head)
     del models
 
     # Export: fixed first, then the variants (the published zoo's order).
@@ -212,7 +236,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
         "models": {m["name"]: m["evaluation"] for m in models_meta},
         "suite_episodes_per_direction": cfg.suite_episodes, "pedestrians": suite})
     _figures(run_dir, models_meta, suite)
-    return _summary(models_meta)
+    return _summary(models_meta, suite, specs)
 
 
 def _model_entry(spec: ModelSpec, metrics: dict, steps: dict) -> dict:
@@ -256,13 +280,19 @@ def _figures(run_dir: Path, models_meta: list[dict], suite: dict) -> None:
         plots.plot_pedestrian_suite(suite, run_dir / "pedestrian_suite.png")
 
 
-def _summary(models_meta: list[dict]) -> list[str]:
+def _summary(models_meta: list[dict], suite: dict, specs: list[ModelSpec]) -> list[str]:
+    """What the run reached: the fixed and linear models and the variants' gate on the training
+    pedestrian, then one line per pedestrian of the suite."""
     fixed = models_meta[0]["evaluation"]
     variants = [m["evaluation"] for m in models_meta[1:]]
     base = next(m["evaluation"] for m in models_meta if m["name"] == "1.0_1.0_1.0")
-    good = sum(v["goal_rate"] >= 0.9 and v["collision_rate"] <= 0.02 for v in variants)
-    return [
-        f"fixed: goal {fixed['goal_rate']:.1%}, collisions {fixed['collision_rate']:.1%}",
-        f"1.0_1.0_1.0: goal {base['goal_rate']:.1%}, collisions {base['collision_rate']:.1%}",
-        f"variants with >= 90% goal and <= 2% collisions: {good} of {len(variants)}",
+    good = sum(quality_gate(v) for v in variants)
+    lines = [
+        f"fixed: goal {fixed['goal_rate']:.1%}, collisions {fixed['collision_rate']:.1%}, "
+        f"time-outs {fixed['timeout_rate']:.1%}",
+        f"1.0_1.0_1.0: goal {base['goal_rate']:.1%}, collisions {base['collision_rate']:.1%}, "
+        f"time-outs {base['timeout_rate']:.1%}",
+        f"variants with >= 90% goal and <= 2% avoidable collisions: {good} of {len(variants)}",
     ]
+    lines += [suite_summary(ped, by_model, specs) for ped, by_model in suite.items()]
+    return lines
