@@ -171,6 +171,7 @@ def test_export_load_round_trip_gives_the_jax_networks_actions(straight, tmp_pat
     loaded = zoo.load(tmp_path)
     rng = np.random.default_rng(0)
     obs = rng.uniform(0, 640, (256, OBS_SIZE)).astype(np.float32)
+    obs[:, 4:6] = rng.uniform(-2, 2, (256, 2))  # the pedestrian's motion, px per step
     mask = rng.random((256, 25)) < 0.6
     mask[:, 24] = True
     net = dqn.QNetwork(CFG.hidden)
