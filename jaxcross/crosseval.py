@@ -34,6 +34,7 @@ import numpy as np
 
 from jaxcross.evaluate import HORIZON, params_for_models, rollout_layers, zoo_layers
 from jaxcross.presets import THETAS, make_params, theta_to_exponent, variant_name
+from jaxcross.reward import with_penalties
 from jaxcross.types import EnvParams, stack_params
 
 Z_SIGNIFICANT = 2.0  # a paired difference counts beyond this many standard errors
@@ -44,7 +45,6 @@ class VariantTable(NamedTuple):
     """The rewards of V variants of one preset, for ``variant_step_rewards``."""
 
     params: EnvParams  # stacked [V]
-    shared: EnvParams  # the leaves every variant shares (all but exponents and goal bonus)
     exponents: jax.Array  # float [3, 5]: the exponent of θ = −2..2 per term
     select: jax.Array | None  # float [V, 125] one-hot: variant v's cell of the θ grid (speed
     #                            slowest); None when the variants are the whole grid in order
@@ -68,11 +68,10 @@ def variant_table(preset: str, thetas: Sequence[Sequence[int]]) -> VariantTable:
         if name not in ("exponents", "goal_bonus") and not (
                 (leaf == leaf[:1]) | (np.isnan(leaf) & np.isnan(leaf[:1]))).all():
             raise ValueError(f"variants of one table must share EnvParams.{name}")
-    shared = jax.tree.map(lambda x: x[0], params)
     cell = (index[:, 0] * 5 + index[:, 1]) * 5 + index[:, 2]
     grid = np.array_equal(cell, np.arange(125))
     select = None if grid else jnp.asarray(np.eye(125)[cell], dtype)
-    return VariantTable(params, shared, exponents, select, jnp.asarray(goal_p[0], dtype))
+    return VariantTable(params, exponents, select, jnp.asarray(goal_p[0], dtype))
 
 
 def variant_step_rewards(table: VariantTable, terms, *, collision, offroad, goal,
@@ -85,7 +84,6 @@ def variant_step_rewards(table: VariantTable, terms, *, collision, offroad, goal
     (with the linear NaN fallback), picked per variant by a one-hot product unless the variants
     are the grid itself; the penalties and the goal step (shared by the variants of a preset)
     and the bonus follow — no gathers, which are slow in a vmapped loop on a CPU."""
-    p = table.shared
     speed, position, steering = (jnp.asarray(t, table.exponents.dtype) for t in terms)
     swap = goal & ~jnp.isnan(table.goal_p)
     position = jnp.where(swap, table.goal_p, position)
@@ -95,15 +93,8 @@ def variant_step_rewards(table: VariantTable, terms, *, collision, offroad, goal
     shaped = jnp.where(jnp.isnan(utility), linear, utility).reshape(125)
     if table.select is not None:  # finite values: a one-hot product picks them exactly
         shaped = table.select @ shaped
-    base = jnp.where(p.shaped, shaped, p.fixed_step_reward)
-    reward = base + jnp.where(offroad, p.offroad_cost, 0.0)
-    hit = collision & ~(offroad & p.offroad_masks_collision)
-    reward = jnp.where(hit, p.collision_reward, reward)
-    fixed_goal = goal & ~p.shaped & ~jnp.isnan(p.fixed_goal_reward)
-    reward = jnp.where(fixed_goal, p.fixed_goal_reward, reward)
-    bonus = jnp.where(direction == 0, table.params.goal_bonus[:, 0],
-                      table.params.goal_bonus[:, 1])
-    return reward + jnp.where(goal & ~hit, bonus, 0.0)
+    return with_penalties(shaped, collision=collision, offroad=offroad, goal=goal,
+                          direction=direction, params=table.params)
 
 
 class CrossReturns(NamedTuple):

@@ -98,6 +98,14 @@ def step_reward(
     # A negative p under a fractional exponent gives NaN; the original then recomputed linearly.
     linear = swapped.speed + swapped.position + swapped.steering - 3.0
     shaped = jnp.where(jnp.isnan(shaped), linear, shaped)
+    return with_penalties(shaped, collision=collision, offroad=offroad, goal=goal,
+                          direction=direction, params=params)
+
+
+def with_penalties(shaped, *, collision, offroad, goal, direction, params: EnvParams):
+    """The step reward from its shaped utility (goal swap and NaN fallback applied): the fixed
+    reward's step cost instead where ``params`` is fixed, the off-road cost, the collision
+    reward, the fixed goal reward and the goal bonus. Elementwise, like ``step_reward``."""
     base = jnp.where(params.shaped, shaped, params.fixed_step_reward)
     reward = base + jnp.where(offroad, params.offroad_cost, 0.0)
     hit = collision & ~(offroad & params.offroad_masks_collision)
