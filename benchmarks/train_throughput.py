@@ -1,10 +1,14 @@
 """Trainer throughput on this machine; prints JSON.
 
-For each phase of the default ``python train.py`` (phase 1: base + fixed; phase 2: 125
-variants): compile time, env steps/s and gradient updates/s of the real jitted chunk function;
-then the update step alone (vmapped over the phase's models) in GFLOP/s — FLOPs counted by XLA's
-cost analysis of the compiled update — against a batched matmul of the network's shapes
-(``[models, batch, width] @ [models, width, width]``) measured in the same run; peak RSS.
+For each phase of the default ``python train.py`` — phase 1: base + fixed, per-model DQNs;
+phase 2: the 125 variants and the fixed head as heads of multi-head groups on relabelled
+transitions — compile time, env steps/s and gradient updates/s (phase 2: head-updates, one per
+head per gradient step, each on its own reward) of the real jitted chunk function, timed after
+learning has started. For phase 1 also the update step alone (vmapped over the models) in
+GFLOP/s — FLOPs counted by XLA's cost analysis of the compiled update — against a batched
+matmul of the network's shapes (``[models, batch, width] @ [models, width, width]``) measured
+in the same run; peak RSS; the phases' estimated training time (without selections and
+evaluation).
 
     python benchmarks/train_throughput.py [--chunks 4]
 """
@@ -23,7 +27,7 @@ use_all_cores()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from jaxcross import dqn, pipeline, trainer  # noqa: E402
+from jaxcross import dqn, pipeline, relabel, trainer  # noqa: E402
 
 
 def _time(fn, *args, repeats: int = 3) -> float:
@@ -36,10 +40,11 @@ def _time(fn, *args, repeats: int = 3) -> float:
     return best
 
 
-def phase_throughput(cfg: TrainConfig, phase: str, chunks: int) -> dict:
-    base, variants = pipeline.phase_models(cfg)
-    specs = pipeline._padded(base if phase == "base" else variants)
-    lc = pipeline.learner_config(cfg, phase)
+def base_throughput(cfg: TrainConfig, chunks: int) -> dict:
+    """Phase 1's chunk (base + fixed, per-model DQNs) and its update step's GFLOP/s."""
+    base, _ = pipeline.phase_models(cfg)
+    specs = pipeline._padded(base)
+    lc = pipeline.learner_config(cfg, "base")
     mesh = trainer.model_mesh()
     params = trainer.shard_models(pipeline._params(specs, cfg), mesh)
     models = trainer.shard_models(
@@ -64,6 +69,40 @@ def phase_throughput(cfg: TrainConfig, phase: str, chunks: int) -> dict:
         "updates_per_s": round(n * lc.updates_per_iteration * iterations / seconds),
         "seconds_per_iteration": seconds / iterations,
         **update_flops(lc, models, n),
+    }
+
+
+def finetune_throughput(cfg: TrainConfig, chunks: int) -> dict:
+    """Phase 2's chunk: head-updates and env steps per second once learning has started."""
+    _, variants = pipeline.phase_models(cfg)
+    specs = [*variants, pipeline.ModelSpec(pipeline.FIXED_HEAD, "fixed", (0, 0, 0))]
+    lc = pipeline.learner_config(cfg, "finetune")
+    base = dqn.init_network(jax.random.key(0), cfg.hidden)
+    groups, params, _ = pipeline.head_groups(cfg, lc, specs, base)
+    mesh = trainer.model_mesh()
+    groups, params = trainer.shard_models(groups, mesh), trainer.shard_models(params, mesh)
+    chunk = relabel.make_chunk(lc, mesh)
+    t = time.perf_counter()
+    compiled = chunk.lower(groups, params).compile()
+    compile_s = time.perf_counter() - t
+    per_chunk = lc.chunk_iterations * lc.envs_per_model
+    for _ in range(-(-lc.learning_starts // per_chunk) + 1):  # fill the buffers, start learning
+        groups = compiled(groups, params)
+    jax.block_until_ready(groups)
+    t = time.perf_counter()
+    for _ in range(chunks):
+        groups = compiled(groups, params)
+    jax.block_until_ready(groups)
+    seconds = time.perf_counter() - t
+    iterations = chunks * lc.chunk_iterations
+    n_groups, heads = params.time_limit.shape[:2]
+    return {
+        "groups": int(n_groups), "heads_per_group": int(heads),
+        "compile_s": round(compile_s, 2),
+        "env_steps_per_s": round(n_groups * lc.envs_per_model * iterations / seconds),
+        "head_updates_per_s": round(
+            n_groups * heads * lc.updates_per_iteration * iterations / seconds),
+        "seconds_per_iteration": seconds / iterations,
     }
 
 
@@ -111,8 +150,8 @@ def main() -> None:
     args = parser.parse_args()
     cfg = TrainConfig()
     out = {"devices": len(jax.devices()), "platform": jax.devices()[0].platform}
-    for phase in ("base", "finetune"):
-        out[phase] = phase_throughput(cfg, phase, args.chunks)
+    out["base"] = base_throughput(cfg, args.chunks)
+    out["finetune"] = finetune_throughput(cfg, args.chunks)
     out["peak_rss_gib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 2)
     lc_base, lc_ft = (pipeline.learner_config(cfg, p) for p in ("base", "finetune"))
     out["estimated_training_s"] = round(

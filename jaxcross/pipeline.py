@@ -140,6 +140,22 @@ def snapshot_score(metrics: dict) -> float:
 FIXED_HEAD = "fixed#head"  # the fixed reward's phase-2 head, in metrics.jsonl
 
 
+def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
+    """Phase 2's stacked groups, all started from ``base_online``: the head specs padded to a
+    multiple of the (device-padded) group count and split evenly in order. Returns the groups,
+    their params [G, H] and the flat params [G·H] (what selection scores them in)."""
+    groups = trainer.pad_to_devices(cfg.finetune_groups, len(jax.devices()))
+    specs = _padded(head_specs, groups)
+    heads = len(specs) // groups
+    flat = _params(specs, cfg)
+    params = jax.tree.map(lambda x: x.reshape(groups, heads, *x.shape[1:]), flat)
+    start = relabel.heads_from_net(jax.tree.map(jax.numpy.asarray, base_online), heads)
+    start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
+    group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
+    models = relabel.init_groups(_keys(cfg.seed, 2, group_specs), params, ft_cfg, start)
+    return models, params, flat
+
+
 def _better_fixed(cfg, from_scratch, head):
     """The exported fixed-reward model: phase 1's (trained from scratch) or phase 2's fixed
     head on the shared torso, whichever scores higher on the held-out selection episodes."""
@@ -184,16 +200,8 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     # transition relabelled with every head's reward (jaxcross.relabel); one more head learns
     # the fixed reward on the shared torso.
     ft_cfg = learner_config(cfg, "finetune")
-    groups = trainer.pad_to_devices(cfg.finetune_groups, len(jax.devices()))
     head_specs = [*variant_specs, ModelSpec(FIXED_HEAD, "fixed", (0, 0, 0))]
-    specs = _padded(head_specs, groups)
-    heads = len(specs) // groups
-    flat = _params(specs, cfg)
-    params = jax.tree.map(lambda x: x.reshape(groups, heads, *x.shape[1:]), flat)
-    start = relabel.heads_from_net(jax.tree.map(jax.numpy.asarray, base_online), heads)
-    start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
-    group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
-    models = relabel.init_groups(_keys(cfg.seed, 2, group_specs), params, ft_cfg, start)
+    models, params, flat = head_groups(cfg, ft_cfg, head_specs, base_online)
     select = _selector(cfg, flat)
     _, kept = runner.run_phase("finetune", models, params, ft_cfg,
                                model_names=[s.name for s in head_specs],
