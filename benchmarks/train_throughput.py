@@ -40,6 +40,24 @@ def _time(fn, *args, repeats: int = 3) -> float:
     return best
 
 
+def _timed_chunks(chunk, state, params, lc: trainer.LearnerConfig, chunks: int):
+    """Compile ``chunk``, run it until learning has started (the buffers hold
+    ``learning_starts`` transitions), then time ``chunks`` more calls. Returns the state, the
+    compile seconds and the timed seconds."""
+    t = time.perf_counter()
+    compiled = chunk.lower(state, params).compile()
+    compile_s = time.perf_counter() - t
+    per_chunk = lc.chunk_iterations * lc.envs_per_model
+    for _ in range(-(-lc.learning_starts // per_chunk) + 1):
+        state = compiled(state, params)
+    jax.block_until_ready(state)
+    t = time.perf_counter()
+    for _ in range(chunks):
+        state = compiled(state, params)
+    jax.block_until_ready(state)
+    return state, compile_s, time.perf_counter() - t
+
+
 def base_throughput(cfg: TrainConfig, chunks: int) -> dict:
     """Phase 1's chunk (base + fixed, per-model DQNs) and its update step's GFLOP/s."""
     base, _ = pipeline.phase_models(cfg)
@@ -49,17 +67,8 @@ def base_throughput(cfg: TrainConfig, chunks: int) -> dict:
     params = trainer.shard_models(pipeline._params(specs, cfg), mesh)
     models = trainer.shard_models(
         trainer.init_models(pipeline._keys(cfg.seed, 1, specs), params, lc), mesh)
-    chunk = trainer.make_chunk(lc, mesh)
-    t = time.perf_counter()
-    compiled = chunk.lower(models, params).compile()
-    compile_s = time.perf_counter() - t
-    models = compiled(models, params)  # warm-up (and fills the replay buffers)
-    jax.block_until_ready(models)
-    t = time.perf_counter()
-    for _ in range(chunks):
-        models = compiled(models, params)
-    jax.block_until_ready(models)
-    seconds = time.perf_counter() - t
+    models, compile_s, seconds = _timed_chunks(trainer.make_chunk(lc, mesh), models, params,
+                                               lc, chunks)
     iterations = chunks * lc.chunk_iterations
     n = len(specs)
     return {
@@ -81,19 +90,8 @@ def finetune_throughput(cfg: TrainConfig, chunks: int) -> dict:
     groups, params, _ = pipeline.head_groups(cfg, lc, specs, base)
     mesh = trainer.model_mesh()
     groups, params = trainer.shard_models(groups, mesh), trainer.shard_models(params, mesh)
-    chunk = relabel.make_chunk(lc, mesh)
-    t = time.perf_counter()
-    compiled = chunk.lower(groups, params).compile()
-    compile_s = time.perf_counter() - t
-    per_chunk = lc.chunk_iterations * lc.envs_per_model
-    for _ in range(-(-lc.learning_starts // per_chunk) + 1):  # fill the buffers, start learning
-        groups = compiled(groups, params)
-    jax.block_until_ready(groups)
-    t = time.perf_counter()
-    for _ in range(chunks):
-        groups = compiled(groups, params)
-    jax.block_until_ready(groups)
-    seconds = time.perf_counter() - t
+    _, compile_s, seconds = _timed_chunks(relabel.make_chunk(lc, mesh), groups, params, lc,
+                                          chunks)
     iterations = chunks * lc.chunk_iterations
     n_groups, heads = params.time_limit.shape[:2]
     return {
