@@ -47,7 +47,6 @@ if __name__ == "__main__":  # one XLA host device per core, before JAX starts
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from jax.sharding import Mesh, NamedSharding, PartitionSpec  # noqa: E402
 
 from jaxcross import dqn  # noqa: E402
 from jaxcross.dynamics import PED_DRAWS, pedestrian_step  # noqa: E402
@@ -60,6 +59,7 @@ from jaxcross.presets import (  # noqa: E402
     theta_to_exponent,
     with_pedestrian,
 )
+from jaxcross.trainer import model_mesh, shard_models  # noqa: E402
 from jaxcross.types import (  # noqa: E402
     ACTION_MOVES,
     CAR_H,
@@ -215,10 +215,6 @@ def _pad_rows(x, *, start: int, stop: int, size: int):
     return jnp.concatenate([rows] + [x[stop - 1:stop]] * (size - (stop - start)))
 
 
-def _model_mesh() -> Mesh:
-    return Mesh(np.array(jax.devices()), ("model",))
-
-
 def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1000,
                    seed: int = 0, horizon: int = HORIZON, models_per_batch: int = 16,
                    variant_reward: Callable | None = None, variants=None) -> dict:
@@ -226,9 +222,8 @@ def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1
     played greedily in stacked ``params``: numpy arrays [models, 2, episodes, ...]. Models go
     through in batches (rounded to a multiple of the device count, the model axis sharded
     across devices) to bound memory."""
-    mesh = _model_mesh()
+    mesh = model_mesh()
     devices = mesh.devices.size
-    sharding = NamedSharding(mesh, PartitionSpec("model"))
     size = -(-models_per_batch // devices) * devices
     spawn, steps = episode_tables(seed, episodes, horizon)
     n = layers[0][0].shape[0]
@@ -236,8 +231,8 @@ def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1
     for start in range(0, n, size):
         stop = min(n, start + size)
         take = functools.partial(_pad_rows, start=start, stop=stop, size=size)
-        batch_layers = jax.device_put([(take(w), take(b)) for w, b in layers], sharding)
-        batch_params = jax.device_put(jax.tree.map(take, params), sharding)
+        batch_layers = shard_models([(take(w), take(b)) for w, b in layers], mesh)
+        batch_params = shard_models(jax.tree.map(take, params), mesh)
         acc = jax.device_get(_evaluate_batch(batch_layers, shift, scale, batch_params, spawn,
                                              steps, horizon, variant_reward, variants))
         parts.append(jax.tree.map(lambda x, k=stop - start: np.asarray(x[:k]), acc))
@@ -404,18 +399,6 @@ def evaluate_suite(layers, shift, scale, params: EnvParams, pedestrians: Sequenc
                                   episodes=episodes, seed=seed, horizon=horizon,
                                   models_per_batch=models_per_batch)
             for name in pedestrians}
-
-
-def selection_score(metrics: dict, collision_value: float) -> float:
-    """A model's greedy quality under its own reward, for keeping the best weights: the mean
-    return; where a reference collision made it −∞, collisions count as ``collision_value``
-    (the learner's finite floor), so the score ranks snapshots the way the learner does."""
-    if np.isfinite(metrics["mean_return"]):
-        return metrics["mean_return"]
-    rate = metrics["collision_rate"]
-    safe = metrics["mean_return_no_collision"]
-    safe = collision_value if not np.isfinite(safe) else safe
-    return (1.0 - rate) * safe + rate * collision_value
 
 
 def params_for_models(models: Sequence, preset: str, pedestrian: str | None = None,

@@ -83,19 +83,20 @@ def test_evaluate_the_published_zoo_on_shared_episodes(tmp_path, shared_data):
         assert again["fixed"][key] == models["fixed"][key]
 
 
-def test_selection_score_ranks_reference_collisions_at_the_learners_floor():
-    from jaxcross.evaluate import selection_score
+def test_snapshot_score_gates_safety_then_ranks_style():
+    from jaxcross.pipeline import snapshot_score
 
-    finite = {"mean_return": -120.0, "collision_rate": 0.01, "mean_return_no_collision": -100.0}
-    assert selection_score(finite, -4000.0) == -120.0  # paper: the return says it all
-    drives = {"mean_return": float("-inf"), "collision_rate": 0.02,
-              "mean_return_no_collision": 600.0}
-    waits = {"mean_return": -700.0, "collision_rate": 0.0, "mean_return_no_collision": -700.0}
-    assert selection_score(drives, -4000.0) == 0.98 * 600.0 + 0.02 * -4000.0
-    assert selection_score(drives, -4000.0) > selection_score(waits, -4000.0)
-    crashes = {"mean_return": float("-inf"), "collision_rate": 1.0,
+    safe = {"collision_rate": 0.005, "timeout_rate": 0.0, "mean_return_no_collision": -120.0}
+    stylish = {**safe, "mean_return_no_collision": -80.0}
+    risky = {**stylish, "collision_rate": 0.03, "mean_return_no_collision": 0.0}
+    slow = {**stylish, "timeout_rate": 0.05}
+    assert snapshot_score(stylish) > snapshot_score(safe)  # within the gates, style decides
+    assert snapshot_score(safe) > snapshot_score(risky)  # past a gate, any style loses
+    assert snapshot_score(safe) > snapshot_score(slow)
+    assert snapshot_score({**risky, "collision_rate": 0.02}) > snapshot_score(risky)
+    crashes = {"collision_rate": 1.0, "timeout_rate": 0.0,
                "mean_return_no_collision": float("nan")}
-    assert selection_score(crashes, -4000.0) == -4000.0
+    assert np.isfinite(snapshot_score(crashes)) and snapshot_score(crashes) < snapshot_score(risky)
 
 
 # --------------------------------------------------------------------------- behaviour metrics
