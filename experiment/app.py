@@ -76,8 +76,10 @@ class App:
     def __init__(self, *, zoo, config: SessionConfig, out, participant: str | None,
                  drives=(), window=(640, 480), fps: int = FPS, durable: bool = True,
                  events: Callable[[], list] | None = None,
-                 on_frame: Callable[[App], None] | None = None, seed_given: bool = True):
+                 on_frame: Callable[[App], None] | None = None, seed_given: bool = True,
+                 prior=None):
         self.zoo, self.config, self.out = zoo, config, Path(out)
+        self.prior = prior  # an experiment.prior.PriorSource (--prior), or None
         self.participant, self.drives = participant, list(drives)
         self.window_size, self.fps, self.durable = tuple(window), fps, durable
         self.events = events or pygame.event.get
@@ -99,9 +101,10 @@ class App:
             meta = storage.SessionStore(self.out, participant).read_meta() or {}
             if isinstance(meta.get("seed"), int) and not meta.get("finished"):
                 self.config = dataclasses.replace(self.config, seed=meta["seed"])
+        options = None if self.prior is None else {"prior": self.prior.prior([participant])}
         self.store, self.session = storage.start_session(
             self.out, participant, self.config, zoo_sha256=self.zoo.sha256, drives=self.drives,
-            info={"zoo": self.zoo.path.name}, durable=self.durable)
+            info={"zoo": self.zoo.path.name}, durable=self.durable, selector_options=options)
         self.participant, self._created = participant, not existed
 
     def _check_id(self, value: str) -> str | None:
@@ -283,6 +286,7 @@ def parse_window(text: str) -> tuple[int, int]:
 def build(args: argparse.Namespace, **app_kw) -> App:
     """Check every input and open the session; ValueError (one line) for anything wrong."""
     from experiment.drives import DriveError, default_human_drives, load
+    from experiment.prior import prior_source
     from experiment.simulate import zoo_preset
     from jaxcross.zoo import ZooError
     from jaxcross.zoo import load as load_zoo
@@ -301,10 +305,12 @@ def build(args: argparse.Namespace, **app_kw) -> App:
         **design_from_args(args), "preset": args.preset or zoo_preset(zoo),
         "seed": secrets.randbelow(2**31 - 1) if seed is None else seed})
     check_zoo(zoo, config)
+    prior = prior_source(args.prior, config.selector, zoo.sha256)
     if not config.uses_human_drives:
         drives = []
     app = App(zoo=zoo, config=config, out=args.out, participant=args.participant,
-              drives=drives, window=window, seed_given=args.seed is not None, **app_kw)
+              drives=drives, window=window, seed_given=args.seed is not None, prior=prior,
+              **app_kw)
     if args.participant is not None:
         app.open_session(args.participant)
     return app

@@ -25,7 +25,7 @@ rows holds exactly the beliefs of an uninterrupted one. ``state()`` is that stat
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,10 +99,28 @@ class Prior:
     mean: np.ndarray  # float[125, 3], ratings units
     participants: int  # how many earlier participants it was fitted on
     trials: int  # how many of their adaptive trials
+    source: Mapping | None = None  # where it came from (``experiment.prior``: folder, sessions)
 
     def state(self) -> dict:
+        """As JSON; the mean at full precision, so ``from_state`` gives back the very prior."""
         return {"participants": self.participants, "trials": self.trials,
-                "mean": np.round(self.mean, 6).tolist()}
+                "source": None if self.source is None else dict(self.source),
+                "mean": self.mean.tolist()}
+
+    @classmethod
+    def from_state(cls, state: Mapping) -> Prior:
+        """The prior a ``state()`` (as saved in ``selector.json``) describes; ValueError if it
+        is not one."""
+        try:
+            mean = np.asarray(state["mean"], float)
+            participants, trials = int(state["participants"]), int(state["trials"])
+        except (KeyError, TypeError, ValueError):
+            raise ValueError("the saved population prior is not one (mean, participants, "
+                             "trials)") from None
+        if mean.shape != (len(_GRID), 3) or not np.isfinite(mean).all():
+            raise ValueError(f"the saved population prior's mean is {mean.shape}, not a finite "
+                             f"({len(_GRID)}, 3)")
+        return cls(mean, participants, trials, state.get("source"))
 
 
 def population_prior(sessions: Sequence[Sequence[tuple]], kernel: Kernel | None = None) -> Prior:
@@ -240,6 +258,18 @@ def make_selector(name: str, seed: int = 0, **options):
     if name == "bayes":
         return BayesSelector(seed, **options)
     raise ValueError(f"selector must be one of {SELECTORS}, not {name!r}")
+
+
+def resumed_options(options: Mapping, snapshot: Mapping | None) -> dict:
+    """``make_selector`` options for a session resumed from a saved ``snapshot``
+    (``Session.selector_snapshot``): the population prior the snapshot holds (or none) replaces
+    any in ``options`` — a resumed session continues with the beliefs it started with, though the
+    folder the prior came from may hold more sessions by now. No snapshot: ``options`` as given."""
+    state = snapshot.get("state") if isinstance(snapshot, Mapping) else None
+    if not isinstance(state, Mapping) or "prior" not in state:
+        return dict(options)
+    saved = state["prior"]
+    return {**options, "prior": None if saved is None else Prior.from_state(saved)}
 
 
 def same_state(a: dict, b: dict, tol: float = 1e-6) -> bool:

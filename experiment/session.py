@@ -443,6 +443,10 @@ def add_design_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--selector", default="paper", choices=SELECTORS,
                         help="how adaptive trials choose the next model: paper (Algorithm 1, "
                              "Eq. 4; default) or bayes (a model of the participant's ratings)")
+    parser.add_argument("--prior", default=None, metavar="SESSIONS_DIR",
+                        help="bayes only: start each new participant's beliefs from the rated "
+                             "adaptive trials of the earlier sessions in this folder (same zoo; "
+                             "it may be --out; a resumed session keeps the prior it began with)")
 
 
 def design_from_args(args: argparse.Namespace) -> dict:

@@ -296,9 +296,12 @@ def preferred_thetas(runner: BatchRunner, raters, seed: int) -> dict[str, tuple[
 
 def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = None,
              drives=None, durable: bool = False, calibrate: bool = True, prefix: str = "SIM",
-             log=print) -> dict:
-    """Run (or resume) ``n`` simulated sessions into ``out``; returns the summary dict."""
+             prior=None, log=print) -> dict:
+    """Run (or resume) ``n`` simulated sessions into ``out``; returns the summary dict.
+    ``prior``: a sessions folder for the bayes selector's population prior (``--prior``; the
+    simulated participants themselves are left out of it)."""
     from experiment.drives import default_human_drives
+    from experiment.prior import prior_source
     from jaxcross.dynamics import PED_DRAWS
     from jaxcross.zoo import load
 
@@ -310,6 +313,8 @@ def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = N
         base["preset"] = zoo_preset(zoo)
     probe = SessionConfig(**base, seed=0)
     check_zoo(zoo, probe)
+    source = prior_source(prior, probe.selector, zoo.sha256)
+    options = None if source is None else {"prior": source.prior([r.participant for r in raters])}
     drives = list(default_human_drives() if drives is None else drives)
     if not probe.uses_human_drives:
         drives = []
@@ -324,7 +329,7 @@ def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = N
             store, session = storage.start_session(
                 out, r.participant, config, zoo_sha256=zoo.sha256, drives=drives,
                 info={"zoo": zoo.path.name, "simulated": True, "simulation_seed": seed},
-                durable=durable)
+                durable=durable, selector_options=options)
         except storage.SessionFinishedError:
             skipped.append(r.participant)
             continue
@@ -360,7 +365,9 @@ def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = N
             store.close()
     t_trials = time.perf_counter() - t0 - t_setup
 
-    summary = {"participants": n, "selector": probe.selector, "ran": len(sessions),
+    summary = {"participants": n, "selector": probe.selector,
+               "prior": None if options is None else options["prior"].source,
+               "ran": len(sessions),
                "already_finished": len(skipped),
                "setup_s": round(t_setup, 2), "trials_s": round(t_trials, 2)}
     if calibrate:
@@ -442,6 +449,9 @@ def _format_summary(s: dict) -> str:
     lines = [f"simulated {s['ran']} session(s) ({s['already_finished']} already finished) in "
              f"{s.get('total_s', 0):.1f} s (setup {s['setup_s']:.1f} s, trials "
              f"{s['trials_s']:.1f} s, calibration {s.get('calibration_s', 0):.1f} s)"]
+    if s.get("prior"):
+        lines.append(f"population prior: {len(s['prior']['sessions'])} earlier session(s) "
+                     f"from {s['prior']['folder']}")
     if s.get("blocks_compared"):
         lines.append(
             f"{_SELECTOR_LABEL.get(s['selector'], s['selector'])} vs the raters' hidden "
@@ -484,7 +494,7 @@ def main(args: argparse.Namespace) -> int:
         drives = load(args.drives) if args.drives else None
         simulate(args.zoo, args.out, args.n, seed=args.seed, config_kw=config_kw,
                  drives=drives, durable=args.fsync, calibrate=not args.no_calibrate,
-                 prefix=args.prefix)
+                 prefix=args.prefix, prior=args.prior)
     except (ZooError, DriveError, storage.StorageError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

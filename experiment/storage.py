@@ -447,12 +447,16 @@ def _short(value) -> str:
 
 
 def start_session(root, participant: str, config, *, zoo_sha256: str, drives=(),
-                  info: Mapping | None = None, durable: bool = True):
+                  info: Mapping | None = None, durable: bool = True,
+                  selector_options: Mapping | None = None):
     """Open (create or resume) ``root/<participant>`` and the Algorithm 1 state that matches it.
 
     Returns ``(store, session)``: the session has replayed every stored row's ratings, so its
-    ``next_plan()`` is the trial to run next. Raises StorageError/ValueError with one line."""
+    ``next_plan()`` is the trial to run next. ``selector_options`` (``Session``'s) start a new
+    session; a resumed one keeps the population prior its saved selector state holds (or none),
+    whatever prior is given now. Raises StorageError/ValueError with one line."""
     import jaxcross
+    from experiment.selectors import resumed_options
     from experiment.session import HumanDrive, Session
 
     drives = tuple(HumanDrive(str(d.name), str(d.direction)) for d in drives)
@@ -462,7 +466,8 @@ def start_session(root, participant: str, config, *, zoo_sha256: str, drives=(),
     rows = store.open(identity, {"software_version": jaxcross.__version__, **dict(info or {})})
     try:
         snapshot = store.read_selector()
-        session = Session.replay(config, drives, rows, snapshot)
+        session = Session.replay(config, drives, rows, snapshot,
+                                 resumed_options(selector_options or {}, snapshot))
     except StorageError:
         store.close()
         raise

@@ -106,8 +106,9 @@ def _trial(store, session, rng):
     store.append_trial(row, {"car": [[60, 265]], "pedestrian": [None], "actions": []})
 
 
-def _session(root, participant, n, rng, config=CONFIG):
-    store, session = start_session(root, participant, config, zoo_sha256=SHA)
+def _session(root, participant, n, rng, config=CONFIG, options=None, zoo_sha256=SHA):
+    store, session = start_session(root, participant, config, zoo_sha256=zoo_sha256,
+                                   selector_options=options)
     with store:
         for _ in range(n):
             if session.finished:
@@ -285,3 +286,143 @@ def test_the_prior_is_part_of_the_saved_beliefs_a_resume_without_it_is_refused()
     assert same_state(again.selector_state, snapshot["state"])
     with pytest.raises(ValueError, match="selector beliefs after trial 4 differ"):
         Session.replay(CONFIG, (), rows, snapshot)
+
+
+# --------------------------------------------------------------- --prior SESSIONS_DIR
+
+
+def _earlier(root, names, seed=0, zoo_sha256=SHA):
+    """Finished bayes sessions (8 rated adaptive trials each) of ``names`` under ``root``."""
+    rng = np.random.default_rng(seed)
+    for name in names:
+        _session(root, name, CONFIG.n_trials, rng, zoo_sha256=zoo_sha256)
+
+
+def test_a_prior_folder_gives_same_zoo_sessions_rated_adaptive_trials_but_the_participants(
+        tmp_path):
+    from experiment.prior import read_prior_source
+
+    _earlier(tmp_path, ["P1", "P2", "P3"])
+    _earlier(tmp_path, ["Q1"], zoo_sha256="cd" * 32)
+    source = read_prior_source(tmp_path, SHA)
+    assert sorted(source.observations) == ["P1", "P2", "P3"]
+    assert all(len(obs) == 8 for obs in source.observations.values())  # no control trial
+    assert source.skipped == ("Q1: ran on another zoo",)
+    prior = source.prior(exclude=["P1"])
+    assert (prior.participants, prior.trials) == (2, 16)
+    assert prior.source == {"folder": str(tmp_path), "sessions": ["P2", "P3"], "left_out": 1}
+    obs = [source.observations[p] for p in ("P2", "P3")]
+    assert np.array_equal(prior.mean, population_prior(obs).mean)
+    assert sorted(read_prior_source(tmp_path).observations) == ["P1", "P2", "P3", "Q1"]
+
+
+def test_a_resumed_session_keeps_the_prior_it_began_with_and_equals_an_uninterrupted_one(
+        tmp_path):
+    from experiment.prior import read_prior_source
+
+    earlier = tmp_path / "earlier"
+    _earlier(earlier, ["P1", "P2", "P3"])
+    prior = read_prior_source(earlier, SHA).prior(["N1"])
+    options = {"prior": prior}
+    _, whole = _session(tmp_path / "a", "N1", 10, np.random.default_rng(2), options=options)
+    _, without = _session(tmp_path / "c", "N1", 10, np.random.default_rng(2))
+    assert whole.selector_state["mean"] != without.selector_state["mean"]  # the prior is used
+
+    rng = np.random.default_rng(2)
+    _session(tmp_path / "b", "N1", 6, rng, options=options)
+    saved = json.loads((tmp_path / "b" / "N1" / storage.SELECTOR_FILE).read_text())
+    assert saved["state"]["prior"] == prior.state()  # the prior and its source, exactly
+    assert saved["state"]["prior"]["source"]["sessions"] == ["P1", "P2", "P3"]
+    store, _ = start_session(tmp_path / "b", "N1", CONFIG, zoo_sha256=SHA)  # no prior offered
+    store.close()
+    _earlier(earlier, ["P4", "P5"], seed=9)  # the folder grew: its prior is another one now
+    grown = read_prior_source(earlier, SHA).prior(["N1"])
+    assert grown.participants == 5 and not np.array_equal(grown.mean, prior.mean)
+    store, resumed = start_session(tmp_path / "b", "N1", CONFIG, zoo_sha256=SHA,
+                                   selector_options={"prior": grown})
+    assert resumed.selector_state["prior"] == prior.state()
+    with store:
+        while not resumed.finished:
+            _trial(store, resumed, rng)
+        store.finish()
+    assert resumed.selector_state == whole.selector_state
+
+
+def test_bad_prior_folders_are_one_line_errors(tmp_path):
+    from experiment.prior import PriorError, prior_source, read_prior_source
+
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "junk" / "notes").mkdir(parents=True)
+    _earlier(tmp_path / "other", ["P1"], zoo_sha256="cd" * 32)
+    store, _ = start_session(tmp_path / "unrated", "P1", CONFIG, zoo_sha256=SHA)
+    store.close()  # begun, no trial rated yet
+    cases = {"missing": "no such folder", "file": "not a folder",
+             "empty": "holds no session folders", "junk": "holds no session folders",
+             "other": "no session with rated adaptive trials on this zoo (1 left out, e.g. "
+                      "P1: ran on another zoo)",
+             "unrated": "no session with rated adaptive trials on this zoo"}
+    for name, message in cases.items():
+        with pytest.raises(PriorError) as e:
+            read_prior_source(tmp_path / name, SHA)
+        assert str(e.value) == f"--prior {tmp_path / name}: {message}"
+    _earlier(tmp_path / "own", ["P1"])
+    with pytest.raises(PriorError, match="no earlier participant's rated adaptive trials left "
+                                         "once P1 .the session being run. is left out"):
+        read_prior_source(tmp_path / "own", SHA).prior(["P1"])
+    with pytest.raises(PriorError, match="needs --selector bayes .not paper."):
+        prior_source(tmp_path / "own", "paper", SHA)
+    assert prior_source(None, "paper", SHA) is None
+
+
+@pytest.fixture(scope="module")
+def tiny_zoo(tmp_path_factory):
+    from test_simulate import build_zoo
+
+    return build_zoo(tmp_path_factory.mktemp("zoo"))
+
+
+def test_simulate_with_a_prior_folder_starts_every_participant_from_it(tiny_zoo, tmp_path):
+    from experiment.simulate import simulate
+    from jaxcross.zoo import load
+
+    _earlier(tmp_path / "earlier", ["P1", "P2"], zoo_sha256=load(tiny_zoo).sha256)
+    design = dict(blocks=1, trials_per_block=4, control_trial=0, max_steps=40, selector="bayes")
+    summary = simulate(tiny_zoo, tmp_path / "out", 2, seed=3, config_kw=design,
+                       calibrate=False, prior=tmp_path / "earlier", log=lambda s: None)
+    assert summary["prior"]["sessions"] == ["P1", "P2"]
+    for p in ("SIM001", "SIM002"):
+        state = json.loads((tmp_path / "out" / p / storage.SELECTOR_FILE).read_text())["state"]
+        assert state["prior"]["participants"] == 2 and len(state["observations"]) == 4
+        assert state["prior"]["source"]["folder"] == str(tmp_path / "earlier")
+
+
+@pytest.mark.parametrize("case", ["missing", "empty", "unrated", "paper", "run"])
+def test_bad_prior_on_the_command_line_is_one_line_exit_2_and_writes_nothing(
+        tiny_zoo, tmp_path, case):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    (tmp_path / "empty").mkdir()
+    store, _ = start_session(tmp_path / "unrated", "P1", CONFIG, zoo_sha256=SHA)
+    store.close()
+    command = "run" if case == "run" else "simulate"
+    folder = {"paper": "unrated", "run": "missing"}.get(case, case)
+    extra = ["--participant", "P9"] if command == "run" else ["--n", "1"]
+    selector = "paper" if case == "paper" else "bayes"
+    env = os.environ | {"SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy",
+                        "JAX_PLATFORMS": "cpu"}
+    done = subprocess.run(
+        [sys.executable, "-m", "experiment", command, "--zoo", str(tiny_zoo), "--out",
+         str(tmp_path / "out"), "--selector", selector, "--prior", str(tmp_path / folder),
+         *extra], capture_output=True, text=True, timeout=300, env=env,
+        cwd=Path(__file__).resolve().parents[1])
+    err = done.stderr.strip()
+    assert done.returncode == 2 and "\n" not in err and "Traceback" not in err, done.stderr
+    want = {"missing": "no such folder", "empty": "holds no session folders",
+            "unrated": "no session with rated adaptive trials on this zoo",
+            "paper": "needs --selector bayes (not paper)", "run": "no such folder"}[case]
+    assert err.startswith(f"error: --prior {tmp_path / folder}") and want in err, err
+    assert not (tmp_path / "out").exists()
