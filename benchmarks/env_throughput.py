@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxcross
-from jaxcross.env import AUTO_RESET_DRAWS
+from jaxcross.core.env import AUTO_RESET_DRAWS
 
 ORIGINAL_STEPS_PER_S = 5_500  # the original simulator with its mask, one process
 POOL = 64  # pre-drawn steps of actions and draws for the no-RNG measurement

@@ -27,8 +27,8 @@ import pygame  # noqa: E402
 
 from experiment import live  # noqa: E402
 from jaxcross import zoo  # noqa: E402
-from jaxcross.presets import make_params  # noqa: E402
-from jaxcross.render import WORLD_SIZE, Renderer  # noqa: E402
+from jaxcross.core.presets import make_params  # noqa: E402
+from jaxcross.view.render import WORLD_SIZE, Renderer  # noqa: E402
 
 PUBLISHED = Path(__file__).resolve().parents[2] / "shared" / "data" / "reference_zoo.safetensors"
 

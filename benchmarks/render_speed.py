@@ -1,4 +1,5 @@
-"""Frame-drawing cost of jaxcross.render, headless: prints JSON with p50/p99 ms over 2000 frames.
+"""Frame-drawing cost of jaxcross.view.render, headless: prints JSON with p50/p99 ms over 2000
+frames.
 
 Measures `draw` (the live loop's share; budget for the whole frame is 16.7 ms), `draw` with the
 researcher overlay, `to_array` (used for saved animations) and `present` into a 1280x960 window.
@@ -16,7 +17,7 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 import numpy as np  # noqa: E402
 import pygame  # noqa: E402
 
-from jaxcross.render import CAR_COLOURS, Renderer, Scene  # noqa: E402
+from jaxcross.view.render import CAR_COLOURS, Renderer, Scene  # noqa: E402
 
 FRAMES = 2000
 

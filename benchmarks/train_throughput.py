@@ -20,14 +20,14 @@ import json
 import resource
 import time
 
-from jaxcross.config import TrainConfig, use_all_cores
+from jaxcross.learn.config import TrainConfig, use_all_cores
 
 use_all_cores()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from jaxcross import dqn, pipeline, relabel, trainer  # noqa: E402
+from jaxcross.learn import dqn, pipeline, relabel, trainer  # noqa: E402
 
 
 def _time(fn, *args, repeats: int = 3) -> float:

@@ -34,7 +34,7 @@ BUDGET_MS = 1000 / 60
 def random_zoo(folder: Path) -> Path:
     """A 14→64→64→25 zoo with random weights and the published zoo's 126 names."""
     from jaxcross import zoo as zoo_mod
-    from jaxcross.presets import variant_grid
+    from jaxcross.core.presets import variant_grid
 
     rng = np.random.default_rng(0)
     models = [{"name": "fixed", "reward": "fixed", "theta": None, "exponents": None}]
@@ -60,7 +60,7 @@ def main() -> None:
 
     from experiment import live
     from experiment.session import SessionConfig, TrialPlan, env_params
-    from jaxcross.render import CAR_COLOURS, Renderer
+    from jaxcross.view.render import CAR_COLOURS, Renderer
     from jaxcross.zoo import load, theta_name
 
     with tempfile.TemporaryDirectory() as tmp:

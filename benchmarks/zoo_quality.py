@@ -3,9 +3,9 @@
 
 * ``suite``: per pedestrian of ``presets.SUITE`` and the darting one, goal / collision /
   time-out rates of ``fixed`` and ``1.0_1.0_1.0``, and how many variants reach ≥ 90% goal with
-  ≤ 2% collisions (avoidable ones for the darting pedestrian: ``jaxcross.evaluate``'s
+  ≤ 2% collisions (avoidable ones for the darting pedestrian: ``jaxcross.learn.evaluate``'s
   adversarial check); ``gate_on_mixture``: that count on the training mixture;
-* ``cross``: the cross-evaluation (``jaxcross.crosseval``) — own-best share and pairwise win
+* ``cross``: the cross-evaluation (``jaxcross.learn.crosseval``) — own-best share and pairwise win
   rate, on all and on collision-free episodes — on the run's training pedestrian;
 * ``theta_axes``: for each θ axis the behaviours it governs (``plots.GOVERNED``) on the mixture,
   the means of the 25 variants at θ = +2 and of the 25 at θ = −2 and their relative difference
@@ -25,14 +25,17 @@ import sys
 import time
 from pathlib import Path
 
-from jaxcross.config import use_all_cores
+from jaxcross.learn.config import use_all_cores
 
 use_all_cores()  # before JAX starts
 
 import numpy as np  # noqa: E402
 
-from jaxcross import crosseval, plots, presets  # noqa: E402
-from jaxcross import evaluate as ev  # noqa: E402
+from jaxcross.core import presets  # noqa: E402
+from jaxcross.io import strict_json  # noqa: E402
+from jaxcross.learn import crosseval  # noqa: E402
+from jaxcross.learn import evaluate as ev  # noqa: E402
+from jaxcross.view import plots  # noqa: E402
 from jaxcross.zoo import ZooError, load  # noqa: E402
 
 OUTCOMES = ("goal_rate", "collision_rate", "timeout_rate")
@@ -143,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
                         "suite_model_episodes": len(zoo.models) * len(pedestrians) * 2
                         * args.episodes,
                         "cross_model_episodes": len(zoo.models) * 2 * args.cross_episodes}
-    text = json.dumps(ev.strict_json(out), indent=1)
+    text = json.dumps(strict_json(out), indent=1)
     print(text)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -167,7 +167,7 @@ class App:
     def run(self) -> int:
         """Show every page; 0 when finished, 1 when quit early (data kept for resuming)."""
         from experiment import live
-        from jaxcross.render import Renderer
+        from jaxcross.view.render import Renderer
 
         pygame.display.init()
         pygame.font.init()

@@ -47,10 +47,10 @@ from pathlib import Path
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
-from jaxcross.actions import moves_to_actions  # noqa: E402
+from jaxcross.core.actions import moves_to_actions  # noqa: E402
 from jaxcross.io import atomic_write  # noqa: E402
-from jaxcross.render import CAR_COLOURS  # noqa: E402
 from jaxcross.spec import PRESETS  # noqa: E402
+from jaxcross.view.render import CAR_COLOURS  # noqa: E402
 
 FORMAT = "jaxcross-drive"
 VERSION = 1

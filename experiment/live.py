@@ -41,11 +41,11 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pygame  # noqa: E402
 
-from jaxcross import env  # noqa: E402
-from jaxcross.actions import NOOP, move_to_action  # noqa: E402
-from jaxcross.dynamics import PED_DRAWS  # noqa: E402
-from jaxcross.render import WORLD_SIZE, Renderer, Scene  # noqa: E402
-from jaxcross.types import DIRECTION_NAMES, PED_H, PED_W, SCREEN_H, SCREEN_W  # noqa: E402
+from jaxcross.core import env  # noqa: E402
+from jaxcross.core.actions import NOOP, move_to_action  # noqa: E402
+from jaxcross.core.dynamics import PED_DRAWS  # noqa: E402
+from jaxcross.core.types import DIRECTION_NAMES, PED_H, PED_W, SCREEN_H, SCREEN_W  # noqa: E402
+from jaxcross.view.render import WORLD_SIZE, Renderer, Scene  # noqa: E402
 
 CAR_SPEED = 3  # px per held key (the study's human drivers)
 PED_SPEED = 2.0  # px per held key per axis (the study's keyboard pedestrian)

@@ -14,7 +14,8 @@ per-trial mood term adds the between-aspect correlation real ratings have); the 
 knows which model drove: the rater judges behaviour, as a participant would.
 
 The pedestrian's walking style (:class:`Walker`) is the env's own participant-like walker
-(``jaxcross.dynamics.walker_step``), described in its terms (``jaxcross.types.WALKER_FIELDS``):
+(``jaxcross.core.dynamics.walker_step``), described in its terms
+(``jaxcross.core.types.WALKER_FIELDS``):
 a start delay, a duty cycle on "up" (2 px per frame), pauses, short sideways runs and steps back,
 a wait on arriving at the kerb and — for a cautious walker — standing at the kerb while the car
 is near. The simulation steps the env with that style, so what the zoo is trained against is what
@@ -98,7 +99,7 @@ def behaviour(car: Sequence, ped: Sequence, outcome: str, min_distance: float | 
 @dataclass(frozen=True)
 class Walker:
     """A participant's way of walking the pedestrian with the keys: one style of the env's walker
-    (``jaxcross.types.WALKER_FIELDS``; see ``jaxcross.dynamics.walker_step``)."""
+    (``jaxcross.core.types.WALKER_FIELDS``; see ``jaxcross.core.dynamics.walker_step``)."""
 
     delay: float = 0.0  # steps standing at the spawn before the first step
     duty: float = 1.0  # share of walking steps with "up" held (speed 2 px × duty per step)
@@ -117,22 +118,23 @@ class Walker:
     def vector(self) -> np.ndarray:
         """The style as the env's walker vector, float[WALKER_SIZE] in ``WALKER_FIELDS`` order
         (``EnvState.walker``)."""
-        from jaxcross.types import WALKER_FIELDS
+        from jaxcross.core.types import WALKER_FIELDS
 
         return np.array([getattr(self, f) for f in WALKER_FIELDS], np.float32)
 
     def params(self, base=None, clamp: bool = True):
         """``base`` (default: the paper preset) with this style as its pedestrian: the env params
-        leaves of ``jaxcross.presets.walker_params``; clamped to the screen, as the keys are."""
-        from jaxcross.presets import paper_params, walker_params
+        leaves of ``jaxcross.core.presets.walker_params``; clamped to the screen, as the keys
+        are."""
+        from jaxcross.core.presets import paper_params, walker_params
 
         return walker_params(paper_params() if base is None else base, self.style(), clamp)
 
     def draws(self, rng: np.random.Generator, horizon: int) -> np.ndarray:
         """The walker's randomness for one trial: float32[horizon, PED_DRAWS] uniforms in [0, 1),
-        one row per step (``jaxcross.env.step_with_draws``). Drawn in float32, so that none
+        one row per step (``jaxcross.core.env.step_with_draws``). Drawn in float32, so that none
         rounds up to 1; the first k rows do not depend on ``horizon``."""
-        from jaxcross.dynamics import PED_DRAWS
+        from jaxcross.core.dynamics import PED_DRAWS
 
         return rng.random((horizon, PED_DRAWS), np.float32)
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from experiment import drives as drive_files
-from jaxcross.render import CAR_COLOURS
+from jaxcross.view.render import CAR_COLOURS
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -76,7 +76,7 @@ def main(args) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     from experiment import live
-    from jaxcross.presets import make_params
+    from jaxcross.core.presets import make_params
 
     params = make_params(args.preset)
     live.warm_up(params)

@@ -21,7 +21,7 @@ Episode i uses seed ``--seed + i`` (pedestrian draws, spawn, softmax sampling); 
 direction or colour is drawn from ``numpy.random.default_rng(--seed)``. ``--direction`` names
 the way the car drives, ``left_to_right`` or ``right_to_left`` (the study's ``right`` and
 ``left`` are kept as aliases).
-``--walker NAME`` gives the random pedestrian one of ``jaxcross.presets.PEDESTRIANS`` (default:
+``--walker NAME`` gives the random pedestrian one of ``jaxcross.core.presets.PEDESTRIANS`` (default:
 the preset's own pedestrian).
 
 ``--compare A B`` plays two zoo models on the same episodes, side by side in one frame
@@ -56,8 +56,8 @@ import numpy as np
 
 from experiment import drives as drive_files
 from experiment.storage import atomic_write
-from jaxcross.render import CAR_COLOURS
 from jaxcross.spec import BASE_NAME
+from jaxcross.view.render import CAR_COLOURS
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -77,7 +77,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="random (default) or keyboard: arrows/WASD, 2 px per key")
     parser.add_argument("--walker", metavar="NAME", default=None,
                         help="the random pedestrian's model: a name of "
-                             "jaxcross.presets.PEDESTRIANS, e.g. paper, sidesteps, darts, "
+                             "jaxcross.core.presets.PEDESTRIANS, e.g. paper, sidesteps, darts, "
                              "mixture (default: the preset's own)")
     parser.add_argument("--policy", choices=("greedy", "softmax"), default="greedy",
                         help="greedy argmax, or the original study's softmax sampling")
@@ -133,7 +133,7 @@ def frame_indices(n_steps: int, every: int = 1) -> list[int]:
 
 
 def _check(args) -> None:
-    from jaxcross.presets import PEDESTRIANS
+    from jaxcross.core.presets import PEDESTRIANS
 
     if args.episodes < 1:
         raise ReplayError("--episodes must be at least 1")
@@ -152,7 +152,7 @@ def _check(args) -> None:
 def _model_params(info, args, observe_motion: bool):
     """The env params a zoo model plays in: its reward, the preset, the chosen pedestrian and
     the observation its zoo expects."""
-    from jaxcross.presets import make_params
+    from jaxcross.core.presets import make_params
 
     preset = args.preset or "paper"
     fixed = info.reward == "fixed" or info.theta is None
@@ -186,7 +186,7 @@ def plan(args) -> list[Callable]:
     """Zero-argument factories building each episode's LiveEpisode — a :class:`PairEpisode`
     of two with ``--compare`` (imports JAX lazily)."""
     from experiment import live
-    from jaxcross.presets import make_params
+    from jaxcross.core.presets import make_params
 
     _check(args)
     factories = []
@@ -257,7 +257,7 @@ def status_text(trajectory, t: int) -> str:
 class PairScene:
     """What a side-by-side frame shows: two scenes, their labels and statuses."""
 
-    scenes: tuple  # two jaxcross.render.Scene
+    scenes: tuple  # two jaxcross.view.render.Scene
     labels: tuple[str, str]
     statuses: tuple[str, str]
     outcomes: tuple[str | None, str | None]
@@ -316,7 +316,7 @@ class PairRenderer:
     def __init__(self, renderer=None, scaled: bool = False):
         import pygame
 
-        from jaxcross.render import WORLD_SIZE, Renderer
+        from jaxcross.view.render import WORLD_SIZE, Renderer
 
         self.renderer = renderer or Renderer()
         self.world = WORLD_SIZE
@@ -412,7 +412,7 @@ def _episode_frames(episodes, renderer, every: int) -> Iterator[np.ndarray]:
 
 def _start_episodes(factories, every: int, renderer):
     os.environ["SDL_VIDEODRIVER"] = "dummy"  # never a window for a file
-    from jaxcross.render import Renderer
+    from jaxcross.view.render import Renderer
 
     if every < 1:
         raise ReplayError("--every must be at least 1")
@@ -456,7 +456,7 @@ def save_mp4(path, factories, every: int = 1, fps: int = 60, renderer=None):
 def _palette_image(first_frames: list[np.ndarray], extra=()):
     from PIL import Image
 
-    from jaxcross.render import CAR_RGB
+    from jaxcross.view.render import CAR_RGB
 
     # 240 colours fitted to the scenes (less the ``extra`` ones kept exactly), plus every car
     # body colour exactly (median cut alone turns a white car cream: it is a small part of the
@@ -487,7 +487,7 @@ def _nudge(p_frame: np.ndarray, palette: np.ndarray, at=(-1, -1)) -> None:
 def save_gif(path, factories, every: int = 1, fps: int = 60, renderer=None):
     """Render the episodes headless into an animated GIF at ``path`` (written atomically).
 
-    ``renderer``: a :class:`jaxcross.render.Renderer` (default) or a :class:`PairRenderer` for
+    ``renderer``: a :class:`jaxcross.view.render.Renderer` (default) or a :class:`PairRenderer` for
     :class:`PairEpisode` factories. Returns ``(n_frames, trajectories)``; n_frames = sum of
     len(frame_indices(steps, every)), steps being a pair's longer episode.
     """

@@ -404,7 +404,7 @@ def env_params(config: SessionConfig, plan: TrialPlan, observe_motion: bool = Fa
     """The ``EnvParams`` a trial runs in: the preset, the model's θ/reward (rewards are only
     shown to researchers; the dynamics are the same for all), the observation the zoo expects
     (``Zoo.observes_motion``), capped at ``max_steps``."""
-    from jaxcross.presets import make_params
+    from jaxcross.core.presets import make_params
 
     reward = "fixed" if plan.trial_type == "fixed" else "shaped"
     params = make_params(config.preset, plan.theta or LINEAR, reward,

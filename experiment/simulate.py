@@ -8,7 +8,7 @@ Each simulated participant (``experiment.raters``) runs the real session logic
 trials of all participants that are due run together: one jitted, vmapped ``lax.scan`` over the
 env's own ``step_with_draws`` steps every participant's current trial at once, the car driven by
 that trial's zoo model (greedy, the same weights in float32) or by a human recording, the
-pedestrian by the env's walker (``jaxcross.dynamics.walker_step``) in the participant's walking
+pedestrian by the env's walker (``jaxcross.core.dynamics.walker_step``) in the participant's walking
 style, clamped to the screen as the keys are, with the participant's per-trial draws. Then
 each participant rates their trial from its trajectory, and Algorithm 1 picks their next model.
 
@@ -72,8 +72,8 @@ class BatchRunner:
         import jax
         import jax.numpy as jnp
 
-        from jaxcross.presets import make_params, walker_params
-        from jaxcross.types import stack_params
+        from jaxcross.core.presets import make_params, walker_params
+        from jaxcross.core.types import stack_params
 
         self.zoo = zoo
         self.index = {name: i for i, name in enumerate(zoo.names)}
@@ -114,8 +114,8 @@ class BatchRunner:
         import jax
         import jax.numpy as jnp
 
-        from jaxcross import env
-        from jaxcross.types import WALKER_PED
+        from jaxcross.core import env
+        from jaxcross.core.types import WALKER_PED
 
         def one(m, p, d, di, w):
             layers = tuple((wt[m], b[m]) for wt, b in weights)
@@ -135,7 +135,8 @@ class BatchRunner:
         import jax
         import jax.numpy as jnp
 
-        from jaxcross import dqn, env
+        from jaxcross.core import env
+        from jaxcross.learn import dqn
 
         def one(row, carry, rec_on, dr):
             layers, params, rec, rec_len = row
@@ -173,9 +174,9 @@ class BatchRunner:
         ``styles``: float[rows, WALKER_SIZE], each row's walker (``Walker.vector``); ``draws``:
         float[rows, ≥ horizon, PED_DRAWS], each row's per-step walker uniforms
         (``Walker.draws``)."""
-        from jaxcross.dynamics import PED_DRAWS
-        from jaxcross.env import KEYBOARD_SPAWN
-        from jaxcross.types import CAR_START, WALKER_SIZE
+        from jaxcross.core.dynamics import PED_DRAWS
+        from jaxcross.core.env import KEYBOARD_SPAWN
+        from jaxcross.core.types import CAR_START, WALKER_SIZE
 
         n = len(plans)
         model_idx = np.zeros(n, np.int32)
@@ -302,7 +303,7 @@ def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = N
     simulated participants themselves are left out of it)."""
     from experiment.drives import default_human_drives
     from experiment.prior import prior_source
-    from jaxcross.dynamics import PED_DRAWS
+    from jaxcross.core.dynamics import PED_DRAWS
     from jaxcross.zoo import load
 
     t0 = time.perf_counter()

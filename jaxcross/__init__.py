@@ -16,23 +16,23 @@ import importlib
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "jaxcross.types": (
+    "jaxcross.core.types": (
         "EnvParams", "EnvState", "Observation", "check_params", "stack_params",
         "NUM_ACTIONS", "NOOP", "OBS_SIZE", "ACTION_MOVES", "DIRECTION_NAMES",
         "LEFT_TO_RIGHT", "RIGHT_TO_LEFT",
     ),
-    "jaxcross.presets": (
+    "jaxcross.core.presets": (
         "paper_params", "reference_params", "paper_exponent_params", "make_params", "PRESETS",
     ),
     "jaxcross.spec": (
         "theta_to_exponent", "likert_to_theta", "variant_grid", "variant_name", "Variant",
         "THETAS",
     ),
-    "jaxcross.env": (
+    "jaxcross.core.env": (
         "reset", "reset_to", "step", "step_with_draws", "step_with_pedestrian", "step_auto",
         "observe", "initial_state", "KEYBOARD_SPAWN", "step_auto_with_draws", "advance",
     ),
-    "jaxcross.actions": ("move_to_action", "moves_to_actions"),
+    "jaxcross.core.actions": ("move_to_action", "moves_to_actions"),
 }
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 __all__ = sorted(_WHERE)

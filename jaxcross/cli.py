@@ -7,7 +7,7 @@ from __future__ import annotations
 def evaluate() -> int:
     """``jaxcross-evaluate``: ``python -m jaxcross.evaluate``, with one XLA host device per core
     as that gets."""
-    from jaxcross.config import use_all_cores
+    from jaxcross.learn.config import use_all_cores
 
     use_all_cores()
     from jaxcross.evaluate import main

@@ -14,12 +14,12 @@ or, with nothing imported but gymnasium, through the module-qualified id
 
 Spaces (one env):
   * observation: ``Box(14,)`` float32 — ``[car left, top, 60, 30, 0, 0, 0, 0, ped left, top, 16,
-    25, goal x, goal y]`` in raw pixels (see ``jaxcross.types``); bounds in
+    25, goal x, goal y]`` in raw pixels (see ``jaxcross.core.types``); bounds in
     ``observation_bounds``. With ``scaled=True`` (``gym.make(..., scaled=True)``, also for
     ``make_vec``) the same 14 numbers through the zoo's DQN input normalisation
-    (``scale_observation``: ``(x - jaxcross.dqn.INPUT_SHIFT) * INPUT_SCALE``, positions in about
-    [-1, 1], constant slots 0), bounds ``scaled_observation_bounds``: what a learner without its
-    own normalisation (MaskablePPO's MLP) wants. ``final_obs`` is scaled alike.
+    (``scale_observation``: ``(x - jaxcross.learn.dqn.INPUT_SHIFT) * INPUT_SCALE``, positions
+    in about [-1, 1], constant slots 0), bounds ``scaled_observation_bounds``: what a learner
+    without its own normalisation (MaskablePPO's MLP) wants. ``final_obs`` is scaled alike.
   * action: ``Discrete(25)`` — ``a < 24`` moves in direction ``a % 8`` at ``a // 8 + 1`` px,
     24 is the no-op.
 
@@ -54,7 +54,7 @@ The jitted core functions live at module level: traced ``EnvParams`` make one co
 every preset, θ and reward kind (one per batch size for the vector env).
 
 Rendering (``render_mode="rgb_array"`` → (480, 640, 3) uint8, ``"human"`` → a Pygame window at
-``metadata["render_fps"]``) goes through ``jaxcross.render``, imported only when rendering. The
+``metadata["render_fps"]``) goes through ``jaxcross.view.render``, imported only when rendering. The
 vector env renders ``rgb_array`` only, as Gymnasium's vector API expects: ``render()`` returns a
 tuple of one frame per env (like ``SyncVectorEnv``), what the vector ``RecordVideo`` and
 ``HumanRendering`` wrappers take; a frame costs a few milliseconds, so render a small N.
@@ -72,11 +72,10 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from jaxcross import env as core
-from jaxcross.dqn import INPUT_SCALE, INPUT_SHIFT
-from jaxcross.dynamics import PED_DRAWS
-from jaxcross.presets import make_params
-from jaxcross.types import (
+from jaxcross.core import env as core
+from jaxcross.core.dynamics import PED_DRAWS
+from jaxcross.core.presets import make_params
+from jaxcross.core.types import (
     CAR_H,
     CAR_W,
     GOAL_POINT,
@@ -88,6 +87,7 @@ from jaxcross.types import (
     SCREEN_H,
     SCREEN_W,
 )
+from jaxcross.learn.dqn import INPUT_SCALE, INPUT_SHIFT
 
 ENV_ID = "jaxcross/Crossing-v0"
 RENDER_FPS = 60
@@ -143,8 +143,8 @@ def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
 
 
 def scale_observation(features) -> np.ndarray:
-    """The DQN's input normalisation, ``(x - INPUT_SHIFT) * INPUT_SCALE`` (``jaxcross.dqn``), on
-    raw observations (any leading axes): positions to about [-1, 1], the pedestrian's size to +1
+    """The DQN's input normalisation, ``(x - INPUT_SHIFT) * INPUT_SCALE`` (``jaxcross.learn.dqn``),
+    on raw observations (any leading axes): positions to about [-1, 1], the pedestrian's size to +1
     while present and -1 once gone, constant slots to 0. What ``scaled=True`` returns."""
     return ((np.asarray(features, np.float32) - INPUT_SHIFT) * INPUT_SCALE).astype(np.float32)
 
@@ -295,8 +295,8 @@ def _ped_velocity(previous, features, velocity) -> np.ndarray:
 
 
 def _scene(features, direction, ped_velocity, frame):
-    """The ``jaxcross.render.Scene`` of one raw observation."""
-    from jaxcross.render import Scene
+    """The ``jaxcross.view.render.Scene`` of one raw observation."""
+    from jaxcross.view.render import Scene
 
     ped = tuple(float(v) for v in features[8:12]) if features[10] > 0 else None
     return Scene(car_rect=tuple(float(v) for v in features[0:4]), direction=int(direction),
@@ -305,7 +305,7 @@ def _scene(features, direction, ped_velocity, frame):
 
 
 def _new_renderer():
-    from jaxcross.render import Renderer
+    from jaxcross.view.render import Renderer
 
     return Renderer()
 

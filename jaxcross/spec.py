@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-PRESETS = ("paper", "reference")  # the env presets (``jaxcross.presets``)
+PRESETS = ("paper", "reference")  # the env presets (``jaxcross.core.presets``)
 THETAS = (-2, -1, 0, 1, 2)
 TERMS = ("speed", "position", "steering")
 LIKERT_MIN, LIKERT_MAX = -3.0, 3.0

@@ -21,7 +21,8 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-from jaxcross.config import (
+from jaxcross.io import atomic_write
+from jaxcross.learn.config import (
     TrainConfig,
     build_parser,
     config_from_args,
@@ -29,7 +30,6 @@ from jaxcross.config import (
     resume_conflicts,
     use_all_cores,
 )
-from jaxcross.io import atomic_write
 
 
 class Refused(Exception):
@@ -45,8 +45,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
 
-    from jaxcross.pipeline import train_zoo
-    from jaxcross.runner import CheckpointError, prune_checkpoints
+    from jaxcross.learn.pipeline import train_zoo
+    from jaxcross.learn.runner import CheckpointError, prune_checkpoints
 
     started = time.monotonic()
     try:
@@ -107,7 +107,7 @@ def _resumable(args, run_dir: Path) -> TrainConfig:
         raise Refused(f"{run_dir} was started with other settings, and --resume continues "
                       f"with the saved ones: {'; '.join(conflicts)}. Drop these flags, or "
                       f"train into another --out")
-    from jaxcross.runner import checkpoint_files  # imports JAX: after the quick refusals
+    from jaxcross.learn.runner import checkpoint_files  # imports JAX: after the quick refusals
 
     if (run_dir / "manifest.json").exists() and not checkpoint_files(run_dir):
         raise Refused(f"{run_dir} is a finished run (its checkpoints were removed when it "

@@ -294,7 +294,7 @@ def test_spearman_matches_pearson_of_hand_ranks():
 def test_likert_to_theta_is_eq4_and_agrees_with_the_presets():
     edges = [-3, -1.8, -1.79, -0.6, -0.59, 0, 0.59, 0.6, 1.79, 1.8, 3]
     assert list(stats.likert_to_theta(edges)) == [eq4(r) for r in edges]
-    presets = pytest.importorskip("jaxcross.presets")
+    presets = pytest.importorskip("jaxcross.core.presets")
     assert list(stats.likert_to_theta(edges)) == list(presets.likert_to_theta(edges))
 
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import jaxcross
-from jaxcross import dynamics
+from jaxcross.core import dynamics
 
 SCENARIO_DIRECTION = {0: 0, 1: 1, 8: 0, 9: 1}  # 0/1 shaped, 8/9 fixed reward
 

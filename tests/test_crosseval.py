@@ -1,4 +1,4 @@
-"""jaxcross.crosseval: the per-variant step rewards equal the env's, the cross-evaluation's
+"""jaxcross.learn.crosseval: the per-variant step rewards equal the env's, the cross-evaluation's
 returns equal the env's own on each policy's own reward, identical policies tie, the paired
 2-SE rule on hand-made numbers, −∞ returns, the CLI and the heat map."""
 
@@ -15,11 +15,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcross import crosseval as ce
-from jaxcross import evaluate as ev
-from jaxcross.presets import make_params, variant_grid
-from jaxcross.reward import RewardTerms, step_reward
-from jaxcross.types import stack_params
+from jaxcross.core.presets import make_params, variant_grid
+from jaxcross.core.reward import RewardTerms, step_reward
+from jaxcross.core.types import stack_params
+from jaxcross.io import strict_json
+from jaxcross.learn import crosseval as ce
+from jaxcross.learn import evaluate as ev
 from tests.test_evaluate import oracle_rollout, tiny_zoo
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -194,13 +195,13 @@ def test_cross_evaluation_of_different_policies_and_the_fixed_row(shared_data, t
     assert sum(b["rewards"] for b in result["best_policies"]) >= 3
     own = result["own"]["3.0_3.0_3.0"]
     assert {"own_best", "own_rank", "beaten_by", "collision_rate"} <= set(own)
-    json.dumps(ev.strict_json(result), allow_nan=False)  # strict JSON
+    json.dumps(strict_json(result), allow_nan=False)  # strict JSON
 
 
 def test_cross_heat_map(tmp_path):
     from matplotlib import image as mpimg
 
-    from jaxcross import plots
+    from jaxcross.view import plots
 
     rng = np.random.default_rng(0)
     n = 125

@@ -8,11 +8,11 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxcross import dqn
-from jaxcross.dynamics import action_mask
-from jaxcross.presets import reference_params
-from jaxcross.trainer import LearnerConfig, learning_reward
-from jaxcross.types import CAR_H, CAR_W, NOOP, NUM_ACTIONS, OBS_SIZE
+from jaxcross.core.dynamics import action_mask
+from jaxcross.core.presets import reference_params
+from jaxcross.core.types import CAR_H, CAR_W, NOOP, NUM_ACTIONS, OBS_SIZE
+from jaxcross.learn import dqn
+from jaxcross.learn.trainer import LearnerConfig, learning_reward
 
 _argmax = jax.jit(dqn.masked_argmax)
 

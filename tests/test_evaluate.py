@@ -13,9 +13,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcross import evaluate as ev
-from jaxcross.presets import make_params, with_pedestrian
-from jaxcross.types import ACTION_MOVES, stack_params
+from jaxcross.core.presets import make_params, with_pedestrian
+from jaxcross.core.types import ACTION_MOVES, stack_params
+from jaxcross.io import strict_json
+from jaxcross.learn import evaluate as ev
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -63,7 +64,7 @@ def test_evaluate_the_published_zoo_on_shared_episodes(tmp_path, shared_data):
     takes at least 174 steps to the goal; the same seed gives the same figures."""
     import json
 
-    from jaxcross.evaluate import evaluate_zoo
+    from jaxcross.learn.evaluate import evaluate_zoo
     from jaxcross.zoo import load
 
     out = tmp_path / "theirs.json"
@@ -84,7 +85,7 @@ def test_evaluate_the_published_zoo_on_shared_episodes(tmp_path, shared_data):
 
 
 def test_snapshot_score_gates_safety_then_ranks_style():
-    from jaxcross.pipeline import snapshot_score
+    from jaxcross.learn.pipeline import snapshot_score
 
     safe = {"collision_rate": 0.005, "timeout_rate": 0.0, "mean_return_no_collision": -120.0}
     stylish = {**safe, "mean_return_no_collision": -80.0}
@@ -156,11 +157,11 @@ NEAR_TIE = 2e-6
 
 
 def oracle_rollout(layers, shift, scale, params, spawn, steps):
-    """An independent greedy rollout: ``jaxcross.env.step_with_draws`` in a fixed-length scan
+    """An independent greedy rollout: ``jaxcross.core.env.step_with_draws`` in a fixed-length scan
     (no early exit), recording every step; per direction and episode. ``near_tie`` marks steps
     whose best two valid Q-values are within ``NEAR_TIE``."""
-    from jaxcross import dqn
-    from jaxcross.env import initial_state_with_draws, observe, step_with_draws
+    from jaxcross.core.env import initial_state_with_draws, observe, step_with_draws
+    from jaxcross.learn import dqn
 
     def episode(direction, spawn_draws, step_draws):
         state = initial_state_with_draws(direction, spawn_draws, params)
@@ -373,7 +374,7 @@ def test_suite_uses_common_random_numbers_and_one_compile(shared_data):
     assert list(suite) == ["slow", "mixture", "paper"]
     by_hand = stack_params([with_pedestrian(make_params("paper", reward="fixed"), "slow"),
                             with_pedestrian(make_params("paper"), "slow")])
-    same = lambda a, b: ev.strict_json(a) == ev.strict_json(b)  # noqa: E731  (NaN == NaN)
+    same = lambda a, b: strict_json(a) == strict_json(b)  # noqa: E731  (NaN == NaN)
     again = ev.evaluate_layers(layers, shift, scale, by_hand, episodes=3, seed=5)
     assert same(again, suite["slow"])
     plain = ev.evaluate_layers(layers, shift, scale, params, episodes=3, seed=5)
@@ -382,7 +383,7 @@ def test_suite_uses_common_random_numbers_and_one_compile(shared_data):
 
 
 def test_parse_pedestrians():
-    from jaxcross.presets import SUITE
+    from jaxcross.core.presets import SUITE
 
     assert ev.parse_pedestrians("suite") == list(SUITE)
     assert ev.parse_pedestrians("suite,darts") == [*SUITE, "darts"]
@@ -442,8 +443,8 @@ def test_cli_pedestrian_suite_json_summary_and_plot(tmp_path, shared_data):
 def test_variant_behaviour_and_suite_figures(tmp_path):
     from matplotlib import image as mpimg
 
-    from jaxcross import plots
-    from jaxcross.presets import variant_grid
+    from jaxcross.core.presets import variant_grid
+    from jaxcross.view import plots
 
     metrics = {}
     for v in variant_grid():

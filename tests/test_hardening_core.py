@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxcross
-from jaxcross.types import NOOP
+from jaxcross.core.types import NOOP
 
 STEP = jax.jit(jaxcross.step)
 START_CAR = (60, 265)  # paper preset, left→right
@@ -89,7 +89,7 @@ def test_check_params_names_the_bad_variant_of_a_stack_and_the_walker_ranges():
                                              walker_high=walker.walker_high.at[0, 1].set(0.5)))
     with pytest.raises(ValueError, match=r"EnvParams\.walker_weight's sum must be > 0"):
         jaxcross.check_params(walker.replace(walker_weight=jnp.zeros_like(walker.walker_weight)))
-    from jaxcross.presets import walker_params
+    from jaxcross.core.presets import walker_params
     with pytest.raises(ValueError, match=r"EnvParams\.walker_low"):
         walker_params(jaxcross.paper_params(), {"duty": math.nan})
 
@@ -122,7 +122,7 @@ def test_exponents_that_underflow_the_float_dtype_are_refused():
 @pytest.fixture
 def drawn(monkeypatch):
     """The Figure each plot function would save, kept for inspection."""
-    from jaxcross import plots
+    from jaxcross.view import plots
 
     figures = []
     save = plots.save_figure
@@ -144,7 +144,7 @@ def _training_rows():
 
 
 def test_learning_curves_show_the_variants_median_and_band_with_one_window(tmp_path, drawn):
-    from jaxcross import plots
+    from jaxcross.view import plots
 
     plots.plot_learning_curves(_training_rows(), tmp_path / "learning_curves.png")
     left, right = drawn[-1].axes
@@ -162,7 +162,7 @@ def test_learning_curves_show_the_variants_median_and_band_with_one_window(tmp_p
 
 
 def test_quantile_band_aligns_curves_logged_at_different_steps():
-    from jaxcross import plots
+    from jaxcross.view import plots
 
     x, (low, mid, high) = plots.quantile_band(
         [(np.array([0.0, 10.0]), np.array([0.0, 10.0])),
@@ -173,7 +173,7 @@ def test_quantile_band_aligns_curves_logged_at_different_steps():
 
 
 def test_variant_heatmap_colour_scale_fits_the_values(tmp_path, drawn):
-    from jaxcross import plots
+    from jaxcross.view import plots
 
     models = [{"theta": {"speed": v.theta[0], "position": v.theta[1], "steering": v.theta[2]},
                "goal_rate": 0.96 + 0.04 * k / 124, "mean_speed": 2.0}
@@ -210,7 +210,7 @@ def test_scaled_observation_is_the_dqn_input_normalisation():
     from gymnasium.utils.env_checker import check_env
 
     import jaxcross.gym  # noqa: F401
-    from jaxcross.dqn import INPUT_SCALE, INPUT_SHIFT
+    from jaxcross.learn.dqn import INPUT_SCALE, INPUT_SHIFT
 
     raw_env = gym.make(GYM_ID, preset="paper", theta=(1, 0, -1))
     env = gym.make(GYM_ID, preset="paper", theta=(1, 0, -1), scaled=True)

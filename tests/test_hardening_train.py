@@ -24,9 +24,9 @@ import numpy as np
 import pytest
 import yaml
 
-from jaxcross import runner, trainer
 from jaxcross import train as train_cli
-from jaxcross.config import QUICK, RANGES, TrainConfig, build_parser, resume_conflicts
+from jaxcross.learn import runner, trainer
+from jaxcross.learn.config import QUICK, RANGES, TrainConfig, build_parser, resume_conflicts
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -255,7 +255,7 @@ def test_a_cut_or_foreign_checkpoint_is_refused_in_one_line(tmp_path):
 
 def test_a_checkpoint_error_during_the_run_is_one_line_from_train_py(tmp_path, cli,
                                                                     monkeypatch):
-    from jaxcross import pipeline
+    from jaxcross.learn import pipeline
 
     cut = tmp_path / "cut.safetensors"
     cut.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{")
@@ -280,7 +280,7 @@ def _fake_train_zoo(cfg, run_dir, *, resume=False, progress=True):
 
 
 def test_success_prunes_checkpoints_unless_asked_to_keep_them(tmp_path, monkeypatch, cli):
-    from jaxcross import pipeline
+    from jaxcross.learn import pipeline
 
     monkeypatch.setattr(pipeline, "train_zoo", _fake_train_zoo)
     pruned, kept = tmp_path / "pruned", tmp_path / "kept"

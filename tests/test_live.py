@@ -12,8 +12,8 @@ import pygame  # noqa: E402
 import pytest  # noqa: E402
 
 from experiment import drives, live, record_drive  # noqa: E402
-from jaxcross.env import KEYBOARD_SPAWN  # noqa: E402
-from jaxcross.presets import make_params  # noqa: E402
+from jaxcross.core.env import KEYBOARD_SPAWN  # noqa: E402
+from jaxcross.core.presets import make_params  # noqa: E402
 
 PARAMS = make_params("paper")
 

@@ -1,5 +1,5 @@
-"""jaxcross.plots: learning curves and variant heat maps are real PNGs, the helpers compute what
-they say, degenerate input does not crash, and no pyplot state leaks."""
+"""jaxcross.view.plots: learning curves and variant heat maps are real PNGs, the helpers compute
+what they say, degenerate input does not crash, and no pyplot state leaks."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from matplotlib import image as mpimg
 
-from jaxcross import plots
+from jaxcross.view import plots
 
 THETAS = (-2, -1, 0, 1, 2)
 

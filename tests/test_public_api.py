@@ -62,4 +62,4 @@ def _loads_jax(module: str) -> bool:
 def test_the_experiment_the_zoo_and_the_spec_load_without_jax():
     for module in ("experiment.session", "jaxcross.zoo", "jaxcross.spec"):
         assert not _loads_jax(module), f"import {module} loads jax"
-    assert _loads_jax("jaxcross.presets")  # the check sees jax where it is loaded
+    assert _loads_jax("jaxcross.core.presets")  # the check sees jax where it is loaded

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 import jaxcross
-from jaxcross import dqn, relabel, trainer
-from jaxcross.presets import make_params, variant_grid
-from jaxcross.types import stack_params
+from jaxcross.core.presets import make_params, variant_grid
+from jaxcross.core.types import stack_params
+from jaxcross.learn import dqn, relabel, trainer
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -142,7 +142,7 @@ def test_quick_zoo_variants_differ_in_weights_and_trajectories(tmp_path):
 
 
 def test_drive_logits_give_the_fixed_head_its_share_and_padding_none():
-    from jaxcross.pipeline import ModelSpec, drive_logits
+    from jaxcross.learn.pipeline import ModelSpec, drive_logits
 
     shaped = [ModelSpec(f"v{i}", "shaped", (0, 0, 0)) for i in range(5)]
     fixed = ModelSpec("fixed#head", "fixed", (0, 0, 0))

@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 import pygame  # noqa: E402
 import pytest  # noqa: E402
 
-from jaxcross.render import (  # noqa: E402
+from jaxcross.view.render import (  # noqa: E402
     CAR_COLOURS,
     CAR_RGB,
     HEADLIGHT_RGB,

@@ -16,8 +16,8 @@ from experiment import drives, live  # noqa: E402
 from experiment.__main__ import main as cli  # noqa: E402
 from experiment.replay import frame_indices  # noqa: E402
 from jaxcross import zoo  # noqa: E402
-from jaxcross.env import KEYBOARD_SPAWN  # noqa: E402
-from jaxcross.presets import make_params  # noqa: E402
+from jaxcross.core.env import KEYBOARD_SPAWN  # noqa: E402
+from jaxcross.core.presets import make_params  # noqa: E402
 
 LAYERS = [14, 8, 25]
 

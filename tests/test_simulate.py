@@ -18,8 +18,8 @@ from experiment.raters import Behaviour, Walker, make_raters, min_distance_px
 from experiment.session import SessionConfig, TrialPlan, env_params
 from experiment.simulate import BatchRunner, simulate
 from jaxcross import zoo as zoo_mod
-from jaxcross.presets import variant_grid
-from jaxcross.types import WALKER_FIELDS
+from jaxcross.core.presets import variant_grid
+from jaxcross.core.types import WALKER_FIELDS
 
 SMALL = dict(blocks=2, trials_per_block=5, control_trial=3, max_steps=120)
 
@@ -106,15 +106,15 @@ def test_simulated_walker_is_the_envs_walker(batched):
     for the same parameters and draws (and the car the same path for the same actions)."""
     import jax
 
-    from jaxcross import env
-    from jaxcross.types import WALKER_PED
+    from jaxcross.core import env
+    from jaxcross.core.types import WALKER_PED
 
     _, _, raters, draws, got = batched
     step = jax.jit(env.step_with_draws)
     config = SessionConfig()
     moved = False
     for plan, r, dr, out in zip(PLANS, raters, draws, got, strict=True):
-        params = r.walker.params(env_params(config, plan))  # jaxcross.presets.walker_params
+        params = r.walker.params(env_params(config, plan))  # jaxcross.core.presets.walker_params
         state = env.initial_state(plan.direction_index, env.KEYBOARD_SPAWN, params,
                                   kind=WALKER_PED, walker=r.walker.vector())
         ped, car = [list(env.KEYBOARD_SPAWN)], [np.asarray(state.car).tolist()]

@@ -62,7 +62,8 @@ def test_eq4_refuses_ratings_outside_the_scale(bad):
 
 
 def test_spec_is_where_the_presets_and_zoo_take_theta_from():
-    from jaxcross import presets, zoo
+    from jaxcross import zoo
+    from jaxcross.core import presets
 
     assert presets.theta_to_exponent is spec.theta_to_exponent
     assert presets.variant_grid is spec.variant_grid

@@ -18,9 +18,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcross import dqn, pipeline, runner, trainer, zoo
-from jaxcross.presets import make_params, reference_params
-from jaxcross.types import OBS_SIZE, stack_params
+from jaxcross import zoo
+from jaxcross.core.presets import make_params, reference_params
+from jaxcross.core.types import OBS_SIZE, stack_params
+from jaxcross.learn import dqn, pipeline, runner, trainer
 
 ROOT = Path(__file__).resolve().parents[1]
 CFG = trainer.LearnerConfig(hidden=(32,), envs_per_model=8, buffer_size=2048, batch_size=32,
@@ -120,7 +121,7 @@ def test_variants_really_differ_inside_the_vmapped_run(straight):
 
 
 def test_pipeline_gives_every_model_its_own_key():
-    from jaxcross.config import TrainConfig
+    from jaxcross.learn.config import TrainConfig
 
     base, variants = pipeline.phase_models(TrainConfig(seeds_per_variant=2))
     for phase, specs in ((1, base), (2, variants)):
@@ -190,9 +191,9 @@ def test_export_load_round_trip_gives_the_jax_networks_actions(straight, tmp_pat
 _SHARD_SCRIPT = textwrap.dedent("""
     import sys
     import jax, numpy as np
-    from jaxcross import trainer
-    from jaxcross.presets import make_params
-    from jaxcross.types import stack_params
+    from jaxcross.learn import trainer
+    from jaxcross.core.presets import make_params
+    from jaxcross.core.types import stack_params
     cfg = trainer.LearnerConfig(hidden=(16,), envs_per_model=4, buffer_size=256, batch_size=16,
                                 learning_starts=64, iterations=300, chunk_iterations=100)
     params = stack_params([make_params("paper", (0, 0, 0)), make_params("paper", (1, -1, 2))])

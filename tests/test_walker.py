@@ -1,5 +1,5 @@
-"""The env's participant-like walker (``jaxcross.dynamics.walker_step``), checked by hand on a few
-steps with explicit draws: duty cycle, start delay, caution, kerb wait, the screen clamp,
+"""The env's participant-like walker (``jaxcross.core.dynamics.walker_step``), checked by hand on a
+few steps with explicit draws: duty cycle, start delay, caution, kerb wait, the screen clamp,
 sidesteps (and pauses stopping them) and darting. The draws of one step are
 [side sign, event, event length, duty coin]."""
 
@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import jaxcross
-from jaxcross import env
-from jaxcross.presets import walker_params
-from jaxcross.types import KERB_BAND, KERB_Y, KEY_STEP, NOOP, WALKER_FIELDS, WALKER_PED
+from jaxcross.core import env
+from jaxcross.core.presets import walker_params
+from jaxcross.core.types import KERB_BAND, KERB_Y, KEY_STEP, NOOP, WALKER_FIELDS, WALKER_PED
 
 STEP = jax.jit(env.step_with_draws)
 SPAWN_X, SPAWN_Y = env.KEYBOARD_SPAWN

@@ -21,7 +21,7 @@ from jaxcross.zoo import QNetwork, ZooError
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
-ZOO_SOURCE = ROOT / "jaxcross" / "zoo.py"
+ZOO_SOURCES = sorted((ROOT / "jaxcross" / "zoo").glob("*.py"))
 LAYERS = [14, 8, 6, 25]
 
 
@@ -236,14 +236,14 @@ def test_resave_overwrites_and_leaves_no_temp_files(tmp_path):
 
 def test_crash_between_files_never_leaves_a_stale_manifest(tmp_path, monkeypatch):
     save_small(tmp_path)
-    real = zoo.atomic_write
+    real = zoo.export.atomic_write
 
     def crash_on_manifest(path, data):
         if path.name == "manifest.json":
             raise KeyboardInterrupt("power cut")
         real(path, data)
 
-    monkeypatch.setattr(zoo, "atomic_write", crash_on_manifest)
+    monkeypatch.setattr(zoo.export, "atomic_write", crash_on_manifest)
     with pytest.raises(KeyboardInterrupt):
         save_small(tmp_path, weights=make_weights(len(MODELS), seed=9))
     with pytest.raises(ZooError, match="no manifest"):
@@ -605,21 +605,12 @@ def test_cli_summary(published, run, capsys):
 
 def test_zoo_module_needs_no_jax():
     heavy = ["jax", "jaxlib", "flax", "optax", "torch", "tensorflow"]
-    by_path = (
-        "import importlib.util, sys\n"
-        f"spec = importlib.util.spec_from_file_location('zoo_alone', {str(ZOO_SOURCE)!r})\n"
-        "m = importlib.util.module_from_spec(spec); sys.modules['zoo_alone'] = m\n"
-        "spec.loader.exec_module(m)\n"
-        f"bad = [n for n in {heavy!r} if n in sys.modules]\n"
-        "assert not bad, bad\n"
+    code = "import jaxcross.zoo, jaxcross.zoo.cli, sys\n"
+    code += f"bad = [n for n in {heavy!r} if n in sys.modules]\nassert not bad, bad\n"
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120
     )
-    via_package = f"import jaxcross.zoo, sys\nbad = [n for n in {heavy!r} if n in sys.modules]\n"
-    via_package += "assert not bad, bad\n"
-    for code in (by_path, via_package):
-        done = subprocess.run(
-            [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120
-        )
-        assert done.returncode == 0, done.stderr
+    assert done.returncode == 0, done.stderr
 
 
 def _imported(source: Path) -> set[str]:
@@ -634,13 +625,14 @@ def _imported(source: Path) -> set[str]:
 
 
 def test_zoo_module_imports_only_numpy_safetensors_spec_io_and_the_stdlib():
-    names = _imported(ZOO_SOURCE)
+    names = set().union(*map(_imported, ZOO_SOURCES))
     roots = {n.split(".")[0] for n in names}
-    assert {n for n in names if n.startswith("jaxcross")} == {"jaxcross.spec", "jaxcross.io"}
+    ours = {n for n in names if n.startswith("jaxcross") and not n.startswith("jaxcross.zoo.")}
+    assert ours == {"jaxcross.spec", "jaxcross.io"}, ours
     third_party = roots - set(sys.stdlib_module_names) - {"jaxcross"}
     assert third_party == {"numpy", "safetensors"}, third_party
     for helper in ("spec.py", "io.py"):
         roots_of = {n.split(".")[0] for n in _imported(ROOT / "jaxcross" / helper)}
         assert roots_of - set(sys.stdlib_module_names) == {"numpy"}, (helper, roots_of)
     assert not roots & {"pickle", "dill", "cloudpickle", "marshal", "shelve"}
-    assert "allow_pickle" not in ZOO_SOURCE.read_text()
+    assert not any("allow_pickle" in source.read_text() for source in ZOO_SOURCES)

@@ -1,7 +1,7 @@
 """The report's figures (Figs. 5, 6a, 6b, 7 and the θ-path and pedestrian figures).
 
 Each function takes the ``Dataset`` and a PNG path, draws on a pyplot-free Agg figure
-(``jaxcross.plots.new_figure``), writes the file and returns its path. Empty or degenerate data
+(``jaxcross.view.plots.new_figure``), writes the file and returns its path. Empty or degenerate data
 gives a figure that says so instead of an exception.
 """
 
@@ -17,7 +17,7 @@ from experiment.analysis import schema
 from experiment.analysis.load import Dataset
 from experiment.analysis.results import MEASURES, key_trials
 from experiment.analysis.stats import spearman
-from jaxcross.plots import new_figure, plot_variant_heatmaps, save_figure
+from jaxcross.view.plots import new_figure, plot_variant_heatmaps, save_figure
 
 ASPECT_TITLES = {"speed": "Speed", "position": "Positioning", "steering": "Steering"}
 _RNG_SEED = 0  # jitter of strip plots: fixed, so reports are reproducible

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from experiment.analysis.results import Table
-from jaxcross.plots import plot_learning_curves, plot_variant_heatmaps
+from jaxcross.view.plots import plot_learning_curves, plot_variant_heatmaps
 
 HEATMAP_METRICS = ("goal_rate", "collision_rate", "mean_speed", "mean_heading_change")
 EVAL_METRICS = ("goal_rate", "collision_rate", "timeout_rate", "mean_return", "steps_to_goal",

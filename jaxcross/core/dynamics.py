@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcross.types import (
+from jaxcross.core.types import (
     ACTION_MOVES,
     CAR_H,
     CAR_START,

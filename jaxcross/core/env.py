@@ -20,7 +20,7 @@ draws explicitly (conformance tests feed the original's recorded draws), and
 Pedestrians (``EnvParams.ped_model``): the original's random walk (reference), the paper's
 steady 2 px/step walk (heading), or a participant-like walker whose style — start delay, duty
 cycle, pauses, sidesteps, steps back, caution at the kerb, kerb waits, clamping to the screen —
-is drawn per episode from ranges in the params (``jaxcross.dynamics.walker_step``); a walker
+is drawn per episode from ranges in the params (``jaxcross.core.dynamics.walker_step``); a walker
 params may hand a share of its episodes to the heading walk (a mixture).
 """
 
@@ -29,9 +29,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxcross import dynamics
-from jaxcross.reward import reward_terms, step_reward
-from jaxcross.types import (
+from jaxcross.core import dynamics
+from jaxcross.core.reward import reward_terms, step_reward
+from jaxcross.core.types import (
     CAR_H,
     CAR_W,
     HEADING_PED,

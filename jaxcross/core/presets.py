@@ -14,22 +14,8 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcross.reward import POSITION_SCALE
-from jaxcross.spec import (  # noqa: F401  (re-exported: the presets' public names)
-    LIKERT_MAX,
-    LIKERT_MIN,
-    LIKERT_THRESHOLDS,
-    PRESETS,
-    TERMS,
-    THETAS,
-    Variant,
-    exponent_label,
-    likert_to_theta,
-    theta_to_exponent,
-    variant_grid,
-    variant_name,
-)
-from jaxcross.types import (
+from jaxcross.core.reward import POSITION_SCALE
+from jaxcross.core.types import (
     CAR_H,
     CAR_START,
     CAR_W,
@@ -43,6 +29,20 @@ from jaxcross.types import (
     WALKER_SIZE,
     EnvParams,
     check_params,
+)
+from jaxcross.spec import (  # noqa: F401  (re-exported: the presets' public names)
+    LIKERT_MAX,
+    LIKERT_MIN,
+    LIKERT_THRESHOLDS,
+    PRESETS,
+    TERMS,
+    THETAS,
+    Variant,
+    exponent_label,
+    likert_to_theta,
+    theta_to_exponent,
+    variant_grid,
+    variant_name,
 )
 
 REFERENCE_TIME_LIMIT = 641
@@ -101,7 +101,7 @@ def straight_steps(direction: int, speed: int) -> int:
 
 def straight_step_costs(direction: int, exponents: np.ndarray, shaped: bool) -> np.ndarray:
     """Per-step rewards (without any goal bonus) of the straight full-speed drive, in float64,
-    by the same formulas as ``jaxcross.reward`` with p clipped (the paper preset)."""
+    by the same formulas as ``jaxcross.core.reward`` with p clipped (the paper preset)."""
     n = straight_steps(direction, 3)
     if not shaped:
         return np.full(n, FIXED_STEP)  # the straight drive never leaves the road

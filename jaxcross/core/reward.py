@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcross.types import CAR_H, CAR_W, EnvParams
+from jaxcross.core.types import CAR_H, CAR_W, EnvParams
 
 MAX_SPEED = 3  # px per step
 POSITION_SCALE = 900.0  # 640 + 240 + 20: the original's normaliser of the Manhattan distance
@@ -73,7 +73,7 @@ def utility(terms: RewardTerms, exponents: jax.Array) -> jax.Array:
     """Σ (termᵢ^aᵢ − 1): the utility-transformed shaped reward without penalties.
 
     Elementwise: ``exponents[..., i]`` broadcasts against the terms, so one call labels many
-    transitions under many variants (``jaxcross.relabel``)."""
+    transitions under many variants (``jaxcross.learn.relabel``)."""
     e = exponents.astype(terms.speed.dtype)
     return ((jnp.power(terms.speed, e[..., 0]) - 1.0) + (jnp.power(terms.position, e[..., 1]) - 1.0)
             + (jnp.power(terms.steering, e[..., 2]) - 1.0))

@@ -60,7 +60,7 @@ REWARD_KINDS = ("shaped", "fixed")
 PED_MODELS = ("reference", "heading", "walker")
 REFERENCE_PED, HEADING_PED, WALKER_PED = 0, 1, 2
 # A walker's style, drawn per episode between EnvParams.walker_low and walker_high (see
-# ``jaxcross.dynamics.walker_step``): steps standing at the spawn; share of steps with "up"
+# ``jaxcross.core.dynamics.walker_step``): steps standing at the spawn; share of steps with "up"
 # held; chance per step of starting a pause; mean pause length (steps); chance per step of
 # starting a sideways run; chance per step of a step back; waits at the kerb while the car's
 # centre is this close horizontally (0: never); a darting walker stands at the kerb until the

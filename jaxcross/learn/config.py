@@ -34,7 +34,7 @@ class TrainConfig:
     """Pedestrian trained against: "mixture" (default: per episode, a participant-like walker of
     random style — start delay, slow, pauses, sidesteps, kerb waits, caution, staying on
     screen — or the paper's steady walk), "preset" (the preset's own), or any name of
-    jaxcross.presets.PEDESTRIANS."""
+    jaxcross.core.presets.PEDESTRIANS."""
     observe_motion: bool = True
     """The models see the pedestrian's last displacement in the observation's unused slot
     (EnvParams.observe_motion), so a pedestrian who stands and one who walks look different.
@@ -129,7 +129,7 @@ class TrainConfig:
         _check_types(self)
         if self.preset not in ("paper", "reference"):
             raise ValueError(f"unknown preset {self.preset!r}; choose 'paper' or 'reference'")
-        from jaxcross.presets import PEDESTRIANS
+        from jaxcross.core.presets import PEDESTRIANS
 
         if self.pedestrian not in ("preset", *PEDESTRIANS):
             raise ValueError(f"unknown pedestrian {self.pedestrian!r}; choose 'preset' or one "
@@ -214,7 +214,7 @@ def _check_ranges(cfg: TrainConfig) -> None:
     rows = cfg.buffer_size // max(cfg.base_envs, cfg.finetune_envs)
     if cfg.n_step > rows:
         raise ValueError(f"n_step must be at most buffer_size / envs = {rows}, got {cfg.n_step}")
-    from jaxcross.presets import THETAS
+    from jaxcross.core.presets import THETAS
 
     heads = len(THETAS) ** 3 * cfg.seeds_per_variant + 1
     if cfg.finetune_groups > heads:

@@ -1,11 +1,11 @@
 """Cross-evaluation: is each variant's policy the best one under its own reward?
 
-Every policy of a zoo plays greedily on the same episodes (``jaxcross.evaluate``'s draw tables,
-both directions), and inside that one rollout each step's reward is added up under every
+Every policy of a zoo plays greedily on the same episodes (``jaxcross.learn.evaluate``'s draw
+tables, both directions), and inside that one rollout each step's reward is added up under every
 variant's reward as well as the policy's own: ``returns[policy, reward, episode]``. The reward
 is a sum of per-step terms, so this is exact; ``variant_step_rewards`` computes all variants'
 step rewards from the 15 powered terms (3 terms × 5 exponents) instead of 125 × 3 powers, with
-the rest of ``jaxcross.reward.step_reward`` (both presets' quirks, the NaN fallback, −∞
+the rest of ``jaxcross.core.reward.step_reward`` (both presets' quirks, the NaN fallback, −∞
 collisions) applied per variant.
 
 Statistics (``cross_statistics``), for the shaped policies πᵢ and their rewards Rᵢ:
@@ -32,11 +32,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcross.evaluate import HORIZON, params_for_models, rollout_layers, zoo_layers
-from jaxcross.presets import make_params
-from jaxcross.reward import with_penalties
+from jaxcross.core.presets import make_params
+from jaxcross.core.reward import with_penalties
+from jaxcross.core.types import EnvParams, stack_params
+from jaxcross.learn.evaluate import HORIZON, params_for_models, rollout_layers, zoo_layers
 from jaxcross.spec import THETAS, theta_to_exponent, variant_name
-from jaxcross.types import EnvParams, stack_params
 
 Z_SIGNIFICANT = 2.0  # a paired difference counts beyond this many standard errors
 TOP_POLICIES = 10
@@ -78,7 +78,7 @@ def variant_table(preset: str, thetas: Sequence[Sequence[int]]) -> VariantTable:
 def variant_step_rewards(table: VariantTable, terms, *, collision, offroad, goal,
                          direction) -> jax.Array:
     """float [V]: one step's reward under every variant of ``table``, equal to
-    ``jaxcross.reward.step_reward`` of each variant's params. ``terms``: (speed, position,
+    ``jaxcross.core.reward.step_reward`` of each variant's params. ``terms``: (speed, position,
     steering) of the step (the env's ``info`` terms).
 
     The utility of all 125 cells of the θ grid is a broadcast sum of the 15 powered terms

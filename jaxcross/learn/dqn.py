@@ -16,8 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxcross.dynamics import action_mask
-from jaxcross.types import NUM_ACTIONS, OBS_SIZE
+from jaxcross.core.dynamics import action_mask
+from jaxcross.core.types import NUM_ACTIONS, OBS_SIZE
 
 # Input normalisation inside the network, so exported weights take the raw 14 numbers:
 # x' = (x - INPUT_SHIFT) * INPUT_SCALE. Constant slots (car size, the rest of the unused

@@ -7,7 +7,7 @@ ours and the published zoo — and one pedestrian and the next — are compared 
 
 One rollout engine (``_rollout``) serves everything: the outcome rates, the behaviour metrics,
 the dash records of the adversarial check and, for the cross-evaluation
-(``jaxcross.crosseval``), the return under every reward variant.
+(``jaxcross.learn.crosseval``), the return under every reward variant.
 
 Per model (``summarise``): ``goal_rate``, ``collision_rate``, ``timeout_rate``, ``mean_return``
 (−inf after a reference collision), ``mean_return_no_collision``, ``steps_to_goal`` (mean over
@@ -21,47 +21,27 @@ touching), ``direction_changes`` (mean per episode of moves whose direction diff
 previous move's), ``goal_rate_by_direction``; with the adversarial check also
 ``dash_rate``, ``unavoidable_collision_rate`` and ``avoidable_collision_rate``.
 
-    python -m jaxcross.evaluate ZOO --preset paper --episodes 1000 --json OUT.json
-    python -m jaxcross.evaluate ZOO --pedestrians suite,darts --json OUT.json --plot OUT.png
-    python -m jaxcross.evaluate ZOO --cross --episodes 200 --json OUT.json --plot OUT.png
-
-JSON (non-finite numbers as strings): every file has ``zoo``, ``preset``,
-``episodes_per_direction`` and ``seed``; then ``{"pedestrian", "models": {model: metrics}}``,
-``{"pedestrians": {pedestrian: {model: metrics}}}``, or the cross-evaluation's result
-(``jaxcross.crosseval.cross_evaluate_layers``).
+The command line is ``python -m jaxcross.evaluate`` (``jaxcross/evaluate.py``).
 """
 
 from __future__ import annotations
 
-import argparse
 import functools
-import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
 
-if __name__ == "__main__":  # one XLA host device per core, before JAX starts
-    from jaxcross.config import use_all_cores
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-    use_all_cores()
-
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-from jaxcross import dqn  # noqa: E402
-from jaxcross.dynamics import PED_DRAWS, pedestrian_step  # noqa: E402
-from jaxcross.env import RESET_DRAWS, advance, initial_state_with_draws, observe  # noqa: E402
-from jaxcross.io import strict_json, write_json  # noqa: E402, F401  (strict_json: evaluate.*)
-from jaxcross.presets import (  # noqa: E402
+from jaxcross.core.dynamics import PED_DRAWS, pedestrian_step
+from jaxcross.core.env import RESET_DRAWS, advance, initial_state_with_draws, observe
+from jaxcross.core.presets import (
     PEDESTRIANS,
-    PRESETS,
     SUITE,
     make_params,
     with_pedestrian,
 )
-from jaxcross.spec import BASE_NAME, BASE_THETA, FIXED_NAME  # noqa: E402
-from jaxcross.trainer import model_mesh, shard_models  # noqa: E402
-from jaxcross.types import (  # noqa: E402
+from jaxcross.core.types import (
     ACTION_MOVES,
     CAR_H,
     CAR_W,
@@ -77,6 +57,9 @@ from jaxcross.types import (  # noqa: E402
     EnvParams,
     stack_params,
 )
+from jaxcross.learn import dqn
+from jaxcross.learn.trainer import model_mesh, shard_models
+from jaxcross.spec import BASE_NAME, BASE_THETA, FIXED_NAME
 
 ENCOUNTER_PX = 100.0  # the pedestrian is "met" within this rect gap of the car
 HORIZON = 641  # steps of the draw tables: the longest episode of either preset
@@ -264,7 +247,7 @@ def dash_escapable(car, ped, *, direction: int, time: int = 0, time_limit: int |
     ``ped``: the pedestrian's at the start of the step its dash began (at ``time``).
 
     The dash is deterministic (2 px up per step, clamped at y = 0, see
-    ``jaxcross.dynamics.walker_step``), so this is a reachable-set search over a boolean grid
+    ``jaxcross.core.dynamics.walker_step``), so this is a reachable-set search over a boolean grid
     of the car's on-screen positions (640 × 480 centres): each step the set is dilated by the 25
     moves (the mask: the centre stays on screen) and the positions strictly overlapping the
     pedestrian after its move are removed. The car escapes when a position survives until the
@@ -488,125 +471,3 @@ def suite_summary(name: str, by_model: dict[str, dict], models: Sequence) -> str
             r = by_model[label]
             text += f" | {label} goal {r['goal_rate']:.1%} coll {r['collision_rate']:.1%}"
     return text
-
-
-def _write_json(path: Path, data) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_json(path, data)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m jaxcross.evaluate", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("zoo", help="a run folder, or a .safetensors file with its JSON beside it")
-    parser.add_argument("--preset", default="paper", choices=PRESETS,
-                        help="the world the models drive in (paper)")
-    parser.add_argument("--episodes", type=int, default=None,
-                        help="episodes per direction (default 1000; 200 with --cross)")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="seed of the episode tables: the same seed gives every model the "
-                             "same spawns and pedestrian draws (0)")
-    parser.add_argument("--json", type=Path, help="write the metrics here (a JSON file)")
-    parser.add_argument("--pedestrian", default=None, choices=PEDESTRIANS,
-                        help="the pedestrian of a plain or --cross evaluation (default: the "
-                             "preset's own)")
-    parser.add_argument("--pedestrians", default=None, metavar="SUITE_OR_LIST",
-                        help="evaluate every model against these pedestrians: 'suite' "
-                             f"({', '.join(SUITE)}), a name, or a comma list, e.g. suite,darts")
-    parser.add_argument("--cross", action="store_true",
-                        help="cross-evaluation: every policy under every variant's reward")
-    parser.add_argument("--plot", type=Path, help="figure of --pedestrians or --cross (PNG)")
-    return parser
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    from jaxcross.paths import cannot_write
-    from jaxcross.zoo import ZooError, load
-
-    if args.episodes is not None and args.episodes < 1:
-        parser.error("--episodes must be at least 1")
-    if args.cross and args.pedestrians:
-        parser.error("--cross and --pedestrians are separate evaluations; choose one")
-    if args.pedestrians and args.pedestrian:
-        parser.error("--pedestrian is for a plain or --cross evaluation; use --pedestrians")
-    if args.plot and not (args.cross or args.pedestrians):
-        parser.error("--plot needs --pedestrians or --cross")
-    pedestrians = None
-    if args.pedestrians:
-        try:
-            pedestrians = parse_pedestrians(args.pedestrians)
-        except ValueError as err:
-            parser.error(str(err))
-    episodes = args.episodes or (200 if args.cross else 1000)
-    for flag, path in (("--json", args.json), ("--plot", args.plot)):
-        reason = path and cannot_write(path, folder=False)
-        if reason:  # before the evaluation, not after it
-            print(f"error: {flag} {path} {reason}", file=sys.stderr)
-            return 2
-    try:
-        zoo = load(args.zoo)
-    except ZooError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    header = {"zoo": str(args.zoo), "preset": args.preset, "episodes_per_direction": episodes,
-              "seed": args.seed}
-    walkers = (", ".join(pedestrians) if pedestrians
-               else args.pedestrian or f"the {args.preset} preset's own")
-    print(f"zoo {args.zoo} ({len(zoo)} models)  preset {args.preset}  pedestrian {walkers}  "
-          f"episodes {episodes} per direction  seed {args.seed}"
-          + ("  cross-evaluation" if args.cross else ""))
-
-    if args.cross:
-        from jaxcross import crosseval
-
-        try:
-            result = crosseval.cross_evaluate_zoo(zoo, args.preset, episodes=episodes,
-                                                  seed=args.seed, pedestrian=args.pedestrian)
-        except ValueError as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 2
-        for line in crosseval.summary_lines(result):
-            print(line)
-        out = {**header, **result}
-        if args.json:
-            _write_json(args.json, out)
-        if args.plot:
-            from jaxcross import plots
-
-            plots.plot_cross_returns(out, args.plot)
-        return 0
-
-    if pedestrians:
-        suite = evaluate_zoo_suite(zoo, args.preset, pedestrians, episodes=episodes,
-                                   seed=args.seed)
-        for name, by_model in suite.items():
-            print(suite_summary(name, by_model, zoo.models))
-        if args.json:
-            _write_json(args.json, {**header, "pedestrians": suite})
-        if args.plot:
-            from jaxcross import plots
-
-            plots.plot_pedestrian_suite(suite, args.plot)
-        return 0
-
-    results = evaluate_zoo(zoo, args.preset, episodes=episodes, seed=args.seed,
-                           pedestrian=args.pedestrian)
-    for name, r in results.items():
-        print(f"{name:>16}  goal {r['goal_rate']:6.1%}  collision {r['collision_rate']:6.1%}  "
-              f"timeout {r['timeout_rate']:6.1%}  return {r['mean_return']:10.2f}  "
-              f"speed {r['mean_speed']:.2f}")
-    print("summary " + suite_summary(args.pedestrian or "", results, zoo.models).lstrip()
-          + f"  (gate: goal ≥ {GOOD_GOAL:.0%}, collisions ≤ {GOOD_COLLISIONS:.0%})")
-    if args.json:
-        _write_json(args.json, {**header, "pedestrian": args.pedestrian or "preset",
-                                "models": results})
-    return 0
-
-
-if __name__ == "__main__":
-    # run the importable module's main, so jaxcross.crosseval and this share one compile cache
-    from jaxcross.evaluate import main as _main
-
-    sys.exit(_main())

@@ -12,17 +12,18 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxcross import dqn, relabel, runner, trainer, zoo
-from jaxcross.evaluate import (
+from jaxcross import zoo
+from jaxcross.core.presets import SUITE, make_params
+from jaxcross.core.types import stack_params
+from jaxcross.io import write_json
+from jaxcross.learn import dqn, relabel, runner, trainer
+from jaxcross.learn.evaluate import (
     evaluate_layers,
     evaluate_suite,
     quality_gate,
     suite_summary,
 )
-from jaxcross.io import write_json
-from jaxcross.presets import SUITE, make_params
 from jaxcross.spec import BASE_NAME, BASE_THETA, FIXED_NAME, TERMS, theta_to_exponent, variant_grid
-from jaxcross.types import stack_params
 
 
 @dataclasses.dataclass(frozen=True)
@@ -212,7 +213,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     del models
 
     # Phase 2: every variant a head of a multi-head net started from the base weights, every
-    # transition relabelled with every head's reward (jaxcross.relabel); one more head learns
+    # transition relabelled with every head's reward (jaxcross.learn.relabel); one more head learns
     # the fixed reward on the shared torso.
     ft_cfg = learner_config(cfg, "finetune")
     head_specs = [*variant_specs, ModelSpec(FIXED_HEAD, "fixed", (0, 0, 0))]
@@ -290,7 +291,7 @@ def _env_summary(preset: str) -> dict:
 
 
 def _figures(run_dir: Path, models_meta: list[dict], suite: dict) -> None:
-    from jaxcross import plots
+    from jaxcross.view import plots
 
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()
             if line.strip()]

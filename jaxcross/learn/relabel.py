@@ -3,7 +3,7 @@
 The dynamics do not depend on θ, so one transition serves all 125 rewards: the replay buffer
 stores the reward's inputs (the speed, proximity and heading terms, the collision / off-road /
 goal flags and the direction) instead of a reward, and each variant's reward is computed from
-them when a batch is sampled, by the env's own ``jaxcross.reward.step_reward`` under that
+them when a batch is sampled, by the env's own ``jaxcross.core.reward.step_reward`` under that
 variant's params (so relabelled rewards are the env's rewards, term by term).
 
 The learner is a multi-head masked DQN: a shared torso (the base model's 14→64→64 layers) and
@@ -31,10 +31,11 @@ import numpy as np
 import optax
 from flax import struct
 
-from jaxcross import dqn
-from jaxcross.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
-from jaxcross.reward import RewardTerms, step_reward
-from jaxcross.trainer import (
+from jaxcross.core.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
+from jaxcross.core.reward import RewardTerms, step_reward
+from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
+from jaxcross.learn import dqn
+from jaxcross.learn.trainer import (
     Learner,
     LearnerConfig,
     epsilon_at,
@@ -42,7 +43,6 @@ from jaxcross.trainer import (
     make_optimizer,
     nstep_rows,
 )
-from jaxcross.types import OBS_SIZE, EnvParams, EnvState, Observation
 
 
 class TermBuffer(NamedTuple):

@@ -1,6 +1,6 @@
 """Running a training phase at the edge: chunks, progress bar, metrics, atomic checkpoints.
 
-This is the I/O side of the trainer (``jaxcross.trainer`` stays pure): it drives the jitted
+This is the I/O side of the trainer (``jaxcross.learn.trainer`` stays pure): it drives the jitted
 chunk function, writes one JSON line of metrics per model per chunk, and checkpoints the whole
 carry (weights, optimiser, replay buffers, env states, keys) as safetensors — never pickle — so
 ``--resume`` continues a killed run to the same result as an uninterrupted one.
@@ -21,8 +21,8 @@ from safetensors import SafetensorError, safe_open
 from safetensors.numpy import load_file, save_file
 from tqdm import tqdm
 
-from jaxcross import trainer
 from jaxcross.io import atomic_write
+from jaxcross.learn import trainer
 
 CHECKPOINTS = "checkpoints"  # the run folder's subfolder of phase checkpoints
 

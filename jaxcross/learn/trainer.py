@@ -20,9 +20,9 @@ import optax
 from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxcross import dqn
-from jaxcross.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
-from jaxcross.types import OBS_SIZE, EnvParams, EnvState, Observation
+from jaxcross.core.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
+from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
+from jaxcross.learn import dqn
 
 
 @dataclass(frozen=True)
