@@ -18,6 +18,7 @@ import optax
 
 from jaxcross.core.dynamics import action_mask
 from jaxcross.core.types import NUM_ACTIONS, OBS_SIZE
+from jaxcross.zoo.policy import mlp_q
 
 # Input normalisation inside the network, so exported weights take the raw 14 numbers:
 # x' = (x - INPUT_SHIFT) * INPUT_SCALE. Constant slots (car size, the rest of the unused
@@ -30,17 +31,36 @@ INPUT_SCALE = np.array(
 )
 
 
+class _Dense(nn.Module):
+    """The parameters of one layer, named, shaped and drawn exactly as flax's ``nn.Dense``
+    draws them (``kernel`` [in, out] LeCun-normal, then ``bias`` zeros), without a forward
+    pass of its own."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, n_in: int) -> tuple[jax.Array, jax.Array]:
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (n_in, self.features),
+                            jnp.float32)
+        return kernel, self.param("bias", nn.initializers.zeros_init(), (self.features,),
+                                  jnp.float32)
+
+
 class QNetwork(nn.Module):
-    """MLP on the raw observation: scale → (Dense → ReLU)* → Dense(25)."""
+    """MLP on the raw observation: scale → (Dense → ReLU)* → Dense(25). Its parameters are
+    flax's (``Dense_0`` ... ``Dense_L``); the forward pass is the zoo's own
+    (``jaxcross.zoo.policy.mlp_q``), so the trainer, evaluation and the exported numpy policy
+    compute one function."""
 
     hidden: Sequence[int] = (64, 64)
 
     @nn.compact
     def __call__(self, features: jax.Array) -> jax.Array:
-        x = (features - INPUT_SHIFT) * INPUT_SCALE
-        for width in self.hidden:
-            x = nn.relu(nn.Dense(width)(x))
-        return nn.Dense(NUM_ACTIONS)(x)
+        sizes = (features.shape[-1], *self.hidden, NUM_ACTIONS)
+        layers = [_Dense(n_out, name=f"Dense_{k}")(n_in)
+                  for k, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True))]
+        return mlp_q([(kernel.T, bias) for kernel, bias in layers], INPUT_SHIFT, INPUT_SCALE,
+                     features, relu=jax.nn.relu)
 
 
 def init_network(key: jax.Array, hidden: Sequence[int]):

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -55,27 +56,20 @@ from jaxcross.core.types import (
     WALKER_FIELDS,
     WALKER_PED,
     EnvParams,
+    EnvState,
+    Observation,
     stack_params,
 )
 from jaxcross.learn import dqn
 from jaxcross.learn.trainer import model_mesh, shard_models
 from jaxcross.spec import BASE_NAME, BASE_THETA, FIXED_NAME
+from jaxcross.zoo.policy import mlp_q
 
 ENCOUNTER_PX = 100.0  # the pedestrian is "met" within this rect gap of the car
 HORIZON = 641  # steps of the draw tables: the longest episode of either preset
 GOOD_GOAL, GOOD_COLLISIONS = 0.9, 0.02  # the project's quality gate per variant
 DART = WALKER_FIELDS.index("dart")
 OFF_ROAD_TOP = ROAD_RECT[1] - PED_H  # a pedestrian whose top is above this has left the road
-
-
-def mlp_q(layers, shift, scale, features):
-    """Q-values of one model in zoo layout: layers [(W[out, in], b[out]), ...], ReLU between."""
-    x = (features - shift) * scale
-    for i, (w, b) in enumerate(layers):
-        x = x @ w.T + b
-        if i < len(layers) - 1:
-            x = jax.nn.relu(x)
-    return x
 
 
 def episode_tables(seed: int, episodes: int, horizon: int = HORIZON):
@@ -110,6 +104,16 @@ def _initial_acc(dtype, variants: int | None):
     return jax.tree.map(jnp.asarray, acc)
 
 
+class Play(NamedTuple):
+    """The carry of one greedy episode."""
+
+    t: jax.Array  # int32: steps played
+    state: EnvState
+    obs: Observation
+    done: jax.Array  # bool: the episode has ended (the state is then held)
+    acc: dict  # the per-episode accumulators (``_initial_acc``)
+
+
 def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int,
              variant_reward: Callable | None = None, variants=None):
     """One model: greedy play on every episode of both directions; per-episode accumulators
@@ -124,8 +128,8 @@ def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int
         state = initial_state_with_draws(direction, spawn_draws, params)
         dtype = state.ped.dtype
 
-        def body(carry):
-            t, state, obs, done, acc = carry
+        def body(play: Play) -> Play:
+            t, state, obs, done, acc = play.t, play.state, play.obs, play.done, play.acc
             q = mlp_q(layers, shift, scale, obs.features)
             action = dqn.masked_argmax(q, obs.action_mask)
             walked = pedestrian_step(state, step_draws[t], params)
@@ -174,12 +178,12 @@ def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int
                 new["variant_returns"] = acc["variant_returns"] + jnp.where(
                     live, per_variant, 0.0)
             keep = lambda a, b: jax.tree.map(lambda x, y: jnp.where(live, x, y), a, b)  # noqa: E731
-            return t + 1, keep(state2, state), keep(obs2, obs), done | term | trunc, new
+            return Play(t + 1, keep(state2, state), keep(obs2, obs), done | term | trunc, new)
 
-        carry = (jnp.zeros((), jnp.int32), state, observe(state), jnp.array(False),
-                 _initial_acc(dtype, n_variants))
-        running = lambda c: (c[0] < horizon) & ~c[3]  # noqa: E731
-        return jax.lax.while_loop(running, body, carry)[4]
+        start = Play(jnp.zeros((), jnp.int32), state, observe(state), jnp.array(False),
+                     _initial_acc(dtype, n_variants))
+        running = lambda p: (p.t < horizon) & ~p.done  # noqa: E731
+        return jax.lax.while_loop(running, body, start).acc
 
     per_episode = jax.vmap(run, in_axes=(None, 0, 0))
     return jax.vmap(per_episode, in_axes=(0, 0, 0))(jnp.arange(2), spawn, steps)

@@ -38,7 +38,9 @@ from jaxcross.learn import dqn
 from jaxcross.learn.trainer import (
     Learner,
     LearnerConfig,
+    Learning,
     epsilon_at,
+    learn,
     learning_reward,
     make_optimizer,
     nstep_rows,
@@ -239,34 +241,20 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
                       goals=s.goals + per_head(info["goal"].astype(jnp.float32)),
                       collisions=s.collisions + per_head(info["collision"].astype(jnp.float32)))
 
-    learning = (g.iteration + 1) * e >= cfg.learning_starts
-    tx = make_optimizer(cfg)
-
-    def update(carry, xs):
-        k, j = xs
-        online, target, opt_state, updates, loss_sum, q_sum = carry
-        batch, rewards = _sample(k, buffer, g.iteration, params, cfg)
-        (loss, q_mean), grads = jax.value_and_grad(_loss, has_aux=True)(
-            online, target, batch, rewards, cfg)
-        delta, new_opt = tx.update(grads, opt_state, online)
-        new_online = optax.apply_updates(online, delta)
-        count = g.iteration * cfg.updates_per_iteration + j + 1
-        rate = jnp.where(count % cfg.target_update_period == 0, cfg.tau, 0.0)
-        new_target = optax.incremental_update(new_online, target, rate)
-        pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(learning, x, y), a, b)  # noqa: E731
-        return (pick(new_online, online), pick(new_target, target), pick(new_opt, opt_state),
-                updates + learning, loss_sum + loss * learning, q_sum + q_mean * learning), None
-
-    init = (g.online, g.target, g.opt_state, s.updates, s.loss, s.q)
-    (online, target, opt_state, updates, loss_sum, q_sum), _ = jax.lax.scan(
-        update, init, (jax.random.split(k_sample, cfg.updates_per_iteration),
-                       jnp.arange(cfg.updates_per_iteration)))
+    start = Learning(g.online, g.target, g.opt_state, s.updates, s.loss, s.q)
+    done_learning = learn(
+        k_sample, start, lambda k: _sample(k, buffer, g.iteration, params, cfg),
+        lambda online, target, batch, rewards: _loss(online, target, batch, rewards, cfg),
+        iteration=g.iteration, learning=(g.iteration + 1) * e >= cfg.learning_starts, cfg=cfg)
     new_head = jnp.where(done, jax.random.categorical(k_head, g.drive_logits, shape=(e,)), g.head)
     return g.replace(
-        online=online, target=target, opt_state=opt_state, buffer=buffer, env_state=env_state,
+        online=done_learning.online, target=done_learning.target,
+        opt_state=done_learning.opt_state, buffer=buffer, env_state=env_state,
         obs=obs, head=new_head, episode_return=jnp.where(done, 0.0, ep_return),
         hold_action=hold_action, hold_left=jnp.where(done, 0, hold_left), key=key,
-        iteration=g.iteration + 1, stats=stats.replace(loss=loss_sum, q=q_sum, updates=updates))
+        iteration=g.iteration + 1,
+        stats=stats.replace(loss=done_learning.loss_sum, q=done_learning.q_sum,
+                            updates=done_learning.updates))
 
 
 def make_chunk(cfg: LearnerConfig, mesh):

@@ -175,6 +175,44 @@ def learning_reward(reward: jax.Array, params: EnvParams, cfg: LearnerConfig) ->
     return cfg.reward_scale * jnp.maximum(jnp.nan_to_num(reward, neginf=floor), floor) / norm
 
 
+class Learning(NamedTuple):
+    """The carry of one iteration's gradient steps."""
+
+    online: dict
+    target: dict
+    opt_state: optax.OptState
+    updates: jax.Array  # int32: gradient steps taken so far
+    loss_sum: jax.Array  # float32: their summed loss
+    q_sum: jax.Array  # float32: their summed mean Q of the taken actions
+
+
+def learn(key: jax.Array, start: Learning, sample: Callable, loss: Callable, *,
+          iteration: jax.Array, learning: jax.Array, cfg: LearnerConfig) -> Learning:
+    """``cfg.updates_per_iteration`` gradient steps from ``start`` (every step kept only while
+    ``learning``): ``sample(key)`` draws a batch as a tuple of arguments, ``loss(online, target,
+    *batch)`` returns (loss, mean Q); the target network follows by Polyak averaging every
+    ``target_update_period`` steps. One loop for the single-head and the multi-head learner."""
+    tx = make_optimizer(cfg)
+
+    def update(c: Learning, xs) -> tuple[Learning, None]:
+        k, j = xs
+        (value, q_mean), grads = jax.value_and_grad(loss, has_aux=True)(
+            c.online, c.target, *sample(k))
+        delta, new_opt = tx.update(grads, c.opt_state, c.online)
+        new_online = optax.apply_updates(c.online, delta)
+        count = iteration * cfg.updates_per_iteration + j + 1
+        rate = jnp.where(count % cfg.target_update_period == 0, cfg.tau, 0.0)
+        new_target = optax.incremental_update(new_online, c.target, rate)
+        pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(learning, x, y), a, b)  # noqa: E731
+        return Learning(pick(new_online, c.online), pick(new_target, c.target),
+                        pick(new_opt, c.opt_state), c.updates + learning,
+                        c.loss_sum + value * learning, c.q_sum + q_mean * learning), None
+
+    steps = (jax.random.split(key, cfg.updates_per_iteration),
+             jnp.arange(cfg.updates_per_iteration))
+    return jax.lax.scan(update, start, steps)[0]
+
+
 def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> ModelState:
     apply = dqn.QNetwork(tuple(cfg.hidden)).apply
     e, n = cfg.envs_per_model, cfg.buffer_size
@@ -212,38 +250,22 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     )
 
     # Learn.
-    learning = (model.iteration + 1) * e >= cfg.learning_starts
-    tx = make_optimizer(cfg)
-
-    def update(carry, xs):
-        k, j = xs
-        online, target, opt_state, updates, loss_sum, q_sum = carry
-        batch = sample_batch(k, buffer, model.iteration, cfg)
-        (loss, q_mean), grads = jax.value_and_grad(dqn.dqn_loss, has_aux=True)(
-            online, target, apply, batch, cfg.gamma, cfg.double_dqn
-        )
-        delta, new_opt = tx.update(grads, opt_state, online)
-        new_online = optax.apply_updates(online, delta)
-        count = model.iteration * cfg.updates_per_iteration + j + 1
-        refresh = count % cfg.target_update_period == 0
-        new_target = optax.incremental_update(new_online, target, jnp.where(refresh, cfg.tau, 0.0))
-        pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(learning, x, y), a, b)  # noqa: E731
-        return (pick(new_online, online), pick(new_target, target), pick(new_opt, opt_state),
-                updates + learning, loss_sum + loss * learning, q_sum + q_mean * learning), None
-
-    init = (model.online, model.target, model.opt_state, model.stats.updates,
-            model.stats.loss, model.stats.q)
-    (online, target, opt_state, updates, loss_sum, q_sum), _ = jax.lax.scan(
-        update, init,
-        (jax.random.split(k_sample, cfg.updates_per_iteration),
-         jnp.arange(cfg.updates_per_iteration)),
-    )
+    start = Learning(model.online, model.target, model.opt_state, model.stats.updates,
+                     model.stats.loss, model.stats.q)
+    done_learning = learn(
+        k_sample, start, lambda k: (sample_batch(k, buffer, model.iteration, cfg),),
+        lambda online, target, batch: dqn.dqn_loss(online, target, apply, batch, cfg.gamma,
+                                                   cfg.double_dqn),
+        iteration=model.iteration, learning=(model.iteration + 1) * e >= cfg.learning_starts,
+        cfg=cfg)
     return ModelState(
-        online=online, target=target, opt_state=opt_state, buffer=buffer, env_state=env_state,
+        online=done_learning.online, target=done_learning.target,
+        opt_state=done_learning.opt_state, buffer=buffer, env_state=env_state,
         obs=obs, episode_return=jnp.where(done, 0.0, ep_return),
         hold_action=hold_action, hold_left=jnp.where(done, 0, hold_left), key=key,
         iteration=model.iteration + 1,
-        stats=stats.replace(loss=loss_sum, q=q_sum, updates=updates),
+        stats=stats.replace(loss=done_learning.loss_sum, q=done_learning.q_sum,
+                            updates=done_learning.updates),
     )
 
 

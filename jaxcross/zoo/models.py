@@ -13,7 +13,7 @@ import numpy as np
 
 from jaxcross.spec import TERMS
 from jaxcross.zoo.format import ZooError
-from jaxcross.zoo.policy import QNetwork, check_features
+from jaxcross.zoo.policy import QNetwork, check_features, mlp_q
 from jaxcross.zoo.schema import HASH_KEY, MODEL_KEYS, normalise_legacy_name, theta_tuple
 
 
@@ -75,7 +75,7 @@ class Zoo:
         net = manifest["network"]
         self._shift = np.asarray(net["input_shift"], np.float64)
         self._scale = np.asarray(net["input_scale"], np.float64)
-        self._weights64: dict[str, np.ndarray] | None = None
+        self._layers64: list[tuple[np.ndarray, np.ndarray]] | None = None
         self._n_layers = len(net["layers"]) - 1
 
     @property
@@ -135,17 +135,14 @@ class Zoo:
 
     def stacked_q_values(self, features: Any) -> np.ndarray:
         """Q-values of every model, float64: (n_inputs,) -> (M, A), (B, n_inputs) -> (B, M, A)."""
-        if self._weights64 is None:
-            self._weights64 = {k: v.astype(np.float64) for k, v in self.weights.items()}
+        if self._layers64 is None:  # biases [M, 1, out]: one row per model (see below)
+            w = {k: v.astype(np.float64) for k, v in self.weights.items()}
+            self._layers64 = [(w[f"layer{k}.weight"], w[f"layer{k}.bias"][:, None, :])
+                              for k in range(self._n_layers)]
         x = check_features(features, self._shift.shape[0])
-        h = (x - self._shift) * self._scale
-        for k in range(self._n_layers):
-            w, b = self._weights64[f"layer{k}.weight"], self._weights64[f"layer{k}.bias"]
-            spec = "...i,moi->...mo" if k == 0 else "...mi,moi->...mo"
-            h = np.einsum(spec, h, w) + b
-            if k < self._n_layers - 1:
-                h = np.maximum(h, 0.0)
-        return h
+        # features [..., 1, 1, in]: a (model, row) pair of axes, so each model's W [M, out, in]
+        # meets every observation; the result [..., M, 1, out] drops the row axis.
+        return mlp_q(self._layers64, self._shift, self._scale, x[..., None, None, :])[..., 0, :]
 
     def _resolve(self, name: str) -> ModelInfo | None:
         if name in self._by_name:

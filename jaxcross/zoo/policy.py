@@ -9,6 +9,28 @@ from typing import Any
 import numpy as np
 
 
+def _relu(h):
+    return h.clip(min=0)  # numpy and JAX arrays alike
+
+
+def mlp_q(layers, shift, scale, features, relu=_relu):
+    """The zoo's network, the one forward pass of the project for numpy (float64, the
+    experiment) and JAX (training, evaluation, simulated sessions) alike:
+    ``x' = (x - shift) * scale``, ``h = relu(h Wᵀ + b)`` per hidden layer, ``q = h Wᵀ + b``.
+
+    ``layers``: ``[(W [..., out, in], b [..., out]), ...]`` in PyTorch layout; leading model axes
+    of W broadcast against the leading axes of ``features`` ``[..., in]`` (numpy matmul rules).
+    The trainer passes ``relu=jax.nn.relu``: the same values, and its gradient at 0 is 0 where
+    ``clip``'s is 1/2."""
+    h = (features - shift) * scale
+    last = len(layers) - 1
+    for k, (w, b) in enumerate(layers):
+        h = h @ w.swapaxes(-1, -2) + b
+        if k < last:
+            h = relu(h)
+    return h
+
+
 class QNetwork:
     """One numpy Q-network: raw observation features -> Q-values, masked action choice."""
 
@@ -35,13 +57,7 @@ class QNetwork:
     def q_values(self, features: Any) -> np.ndarray:
         """Q-values, float64: (n_inputs,) -> (n_actions,), (B, n_inputs) -> (B, n_actions)."""
         x = check_features(features, self.n_inputs)
-        h = (x - self.input_shift) * self.input_scale
-        last = len(self.layers) - 1
-        for k, (w, b) in enumerate(self.layers):
-            h = h @ w.T + b
-            if k < last:
-                h = np.maximum(h, 0.0)
-        return h
+        return mlp_q(self.layers, self.input_shift, self.input_scale, x)
 
     def act(
         self,
