@@ -137,19 +137,16 @@ class BatchRunner:
 
         from jaxcross.core import env
         from jaxcross.learn import dqn
+        from jaxcross.zoo.policy import mlp_q
 
         def one(row, carry, rec_on, dr):
             layers, params, rec, rec_len = row
 
             def body(carry, t):
                 state, obs, done, outcome = carry
-                x = (obs.features - shift) * scale
-                for k, (w, b) in enumerate(layers):
-                    x = w @ x + b
-                    if k < len(layers) - 1:
-                        x = jax.nn.relu(x)
+                q = mlp_q(layers, shift, scale, obs.features)
                 action = jnp.where(rec_on, rec[jnp.minimum(t, rec.shape[0] - 1)],
-                                   dqn.masked_argmax(x, obs.action_mask))
+                                   dqn.masked_argmax(q, obs.action_mask))
                 out_of_drive = rec_on & (t >= rec_len)
                 obs2, state2, _, term, trunc, info = env.step_with_draws(
                     state, action, dr[jnp.minimum(t, dr.shape[0] - 1)], params)
