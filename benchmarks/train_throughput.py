@@ -62,7 +62,7 @@ def base_throughput(cfg: TrainConfig, chunks: int) -> dict:
     """Phase 1's chunk (base + fixed, per-model DQNs) and its update step's GFLOP/s."""
     base, _ = pipeline.phase_models(cfg)
     specs = pipeline._padded(base)
-    lc = pipeline.learner_config(cfg, "base")
+    lc = cfg.base
     mesh = trainer.model_mesh()
     params = trainer.shard_models(pipeline._params(specs, cfg), mesh)
     models = trainer.shard_models(
@@ -85,7 +85,7 @@ def finetune_throughput(cfg: TrainConfig, chunks: int) -> dict:
     """Phase 2's chunk: head-updates and env steps per second once learning has started."""
     _, variants = pipeline.phase_models(cfg)
     specs = [*variants, pipeline.ModelSpec(pipeline.FIXED_HEAD, "fixed", (0, 0, 0))]
-    lc = pipeline.learner_config(cfg, "finetune")
+    lc = cfg.finetune
     base = dqn.init_network(jax.random.key(0), cfg.hidden)
     groups, params, _ = pipeline.head_groups(cfg, lc, specs, base)
     mesh = trainer.model_mesh()
@@ -151,7 +151,7 @@ def main() -> None:
     out["base"] = base_throughput(cfg, args.chunks)
     out["finetune"] = finetune_throughput(cfg, args.chunks)
     out["peak_rss_gib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 2)
-    lc_base, lc_ft = (pipeline.learner_config(cfg, p) for p in ("base", "finetune"))
+    lc_base, lc_ft = cfg.base, cfg.finetune
     out["estimated_training_s"] = round(
         out["base"]["seconds_per_iteration"] * lc_base.iterations
         + out["finetune"]["seconds_per_iteration"] * lc_ft.iterations, 1)

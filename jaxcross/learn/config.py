@@ -25,6 +25,67 @@ def use_all_cores(max_devices: int = 8) -> None:
 
 
 @dataclass(frozen=True)
+class LearnerConfig:
+    """The DQN settings of one training phase, shared by every model in it: what
+    ``jaxcross.learn.trainer`` and ``jaxcross.learn.relabel`` run on. A zoo run derives one per
+    phase from its ``TrainConfig`` (``TrainConfig.base``, ``TrainConfig.finetune``)."""
+
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of the Q-network."""
+    envs_per_model: int = 16
+    """Parallel envs per model (per group of heads in phase 2)."""
+    buffer_size: int = 32_768
+    """Replay capacity per model, a multiple of ``envs_per_model``."""
+    batch_size: int = 128
+    """Minibatch size of a gradient step."""
+    updates_per_iteration: int = 1
+    """Gradient steps after every env step."""
+    gamma: float = 0.99
+    """Discount factor."""
+    lr: float = 5e-4
+    """Adam learning rate at the start (decays linearly to ``lr_end``)."""
+    lr_end: float = 5e-5
+    """Learning rate at the end of ``iterations``."""
+    max_grad_norm: float = 10.0
+    """Global gradient-norm clip."""
+    double_dqn: bool = True
+    """The online network picks the next action, the target network values it."""
+    tau: float = 0.01
+    """Polyak rate of the target network (1.0 = hard copy)."""
+    target_update_period: int = 1
+    """Gradient steps between target-network updates."""
+    learning_starts: int = 2_048
+    """Env steps (all envs of a model together) before the first gradient step."""
+    epsilon_start: float = 1.0
+    """ε at the start; it decays linearly to ``epsilon_end`` over ``epsilon_fraction``."""
+    epsilon_end: float = 0.02
+    """ε after the decay."""
+    epsilon_fraction: float = 0.2
+    """Share of ``iterations`` over which ε decays."""
+    softmax_exploration: bool = False
+    """The original's exploration: ε-uniform, else sample softmax(Q) over valid actions."""
+    max_hold: int = 1
+    """A random action is held for a log-uniform 1..N steps (ε-z-greedy); 1 = plain ε-greedy."""
+    reward_scale: float = 0.01
+    """Rewards are multiplied by this for learning."""
+    reward_floor: float = -4_000.0
+    """−∞ (the reference collision) is replaced by this, before scaling."""
+    n_step: int = 1
+    """n-step returns for the TD target."""
+    iterations: int = 10_000
+    """Iterations of the phase."""
+    chunk_iterations: int = 500
+    """Iterations per jitted call."""
+
+    def __post_init__(self):
+        if self.buffer_size % self.envs_per_model:
+            raise ValueError(f"buffer_size ({self.buffer_size}) must be a multiple of "
+                             f"envs_per_model ({self.envs_per_model})")
+        if not 1 <= self.n_step <= self.buffer_size // self.envs_per_model:
+            raise ValueError(f"n_step must be between 1 and the buffer's rows, got {self.n_step}")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything a zoo run depends on. Defaults train the full, good zoo on a 2-core CPU."""
 
@@ -135,6 +196,35 @@ class TrainConfig:
             raise ValueError(f"unknown pedestrian {self.pedestrian!r}; choose 'preset' or one "
                              f"of {PEDESTRIANS}")
         _check_ranges(self)
+
+    @property
+    def base(self) -> LearnerConfig:
+        """Phase 1's learner: the base shaped model and the fixed model, from scratch."""
+        return LearnerConfig(
+            **self._learning(self.base_iterations), envs_per_model=self.base_envs,
+            batch_size=self.base_batch, updates_per_iteration=self.base_updates, lr=self.lr,
+            lr_end=self.lr_end, epsilon_start=1.0, max_hold=self.base_max_hold,
+            learning_starts=4 * self.base_batch)
+
+    @property
+    def finetune(self) -> LearnerConfig:
+        """Phase 2's learner: every variant a head of a multi-head network per group."""
+        return LearnerConfig(
+            **self._learning(self.finetune_iterations), envs_per_model=self.finetune_envs,
+            batch_size=self.finetune_batch, updates_per_iteration=self.finetune_updates,
+            lr=self.finetune_lr, lr_end=self.finetune_lr_end,
+            epsilon_start=self.finetune_epsilon, max_hold=self.finetune_max_hold,
+            learning_starts=max(self.finetune_batch, self.finetune_warmup * self.finetune_envs))
+
+    def _learning(self, iterations: int) -> dict:
+        """The learner settings both phases share."""
+        return dict(hidden=tuple(self.hidden), gamma=self.gamma, buffer_size=self.buffer_size,
+                    max_grad_norm=self.max_grad_norm, double_dqn=self.double_dqn, tau=self.tau,
+                    target_update_period=self.target_update_period,
+                    softmax_exploration=self.softmax_exploration,
+                    reward_scale=self.reward_scale, n_step=self.n_step,
+                    epsilon_end=self.epsilon_end, iterations=iterations,
+                    chunk_iterations=min(self.chunk_iterations, iterations))
 
     @classmethod
     def quick(cls, **overrides) -> TrainConfig:

@@ -46,32 +46,6 @@ def phase_models(cfg) -> tuple[list[ModelSpec], list[ModelSpec]]:
     return base, variants
 
 
-def learner_config(cfg, phase: str) -> trainer.LearnerConfig:
-    common = dict(hidden=tuple(cfg.hidden), gamma=cfg.gamma,
-                  max_grad_norm=cfg.max_grad_norm, double_dqn=cfg.double_dqn, tau=cfg.tau,
-                  target_update_period=cfg.target_update_period,
-                  softmax_exploration=cfg.softmax_exploration, reward_scale=cfg.reward_scale,
-                  n_step=cfg.n_step,
-                  chunk_iterations=min(cfg.chunk_iterations,
-                                       cfg.base_iterations if phase == "base"
-                                       else cfg.finetune_iterations))
-    if phase == "base":
-        return trainer.LearnerConfig(
-            **common, envs_per_model=cfg.base_envs, batch_size=cfg.base_batch,
-            updates_per_iteration=cfg.base_updates, buffer_size=cfg.buffer_size, lr=cfg.lr,
-            lr_end=cfg.lr_end,
-            epsilon_start=1.0, epsilon_end=cfg.epsilon_end, iterations=cfg.base_iterations,
-            max_hold=cfg.base_max_hold,
-            learning_starts=4 * cfg.base_batch)
-    return trainer.LearnerConfig(
-        **common, envs_per_model=cfg.finetune_envs, batch_size=cfg.finetune_batch,
-        updates_per_iteration=cfg.finetune_updates, buffer_size=cfg.buffer_size,
-        max_hold=cfg.finetune_max_hold, lr=cfg.finetune_lr, lr_end=cfg.finetune_lr_end,
-        epsilon_start=cfg.finetune_epsilon, epsilon_end=cfg.epsilon_end,
-        iterations=cfg.finetune_iterations,
-        learning_starts=max(cfg.finetune_batch, cfg.finetune_warmup * cfg.finetune_envs))
-
-
 def _padded(specs: list[ModelSpec], multiple: int | None = None) -> list[ModelSpec]:
     n = trainer.pad_to_devices(len(specs), multiple or len(jax.devices()))
     return specs + [specs[-1]] * (n - len(specs))
@@ -201,7 +175,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
                   progress=progress, selections=cfg.selections)
 
     # Phase 1: base shaped + fixed, from scratch.
-    base_cfg = learner_config(cfg, "base")
+    base_cfg = cfg.base
     specs = _padded(base_specs)
     params = _params(specs, cfg)
     models = trainer.init_models(_keys(cfg.seed, 1, specs), params, base_cfg)
@@ -215,7 +189,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     # Phase 2: every variant a head of a multi-head net started from the base weights, every
     # transition relabelled with every head's reward (jaxcross.learn.relabel); one more head learns
     # the fixed reward on the shared torso.
-    ft_cfg = learner_config(cfg, "finetune")
+    ft_cfg = cfg.finetune
     head_specs = [*variant_specs, ModelSpec(FIXED_HEAD, "fixed", (0, 0, 0))]
     models, params, flat = head_groups(cfg, ft_cfg, head_specs, base_online)
     select = _selector(cfg, flat)

@@ -10,7 +10,6 @@ steps; Python only loops over chunks (progress bar, metrics, checkpoints).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
@@ -23,42 +22,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxcross.core.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
 from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
 from jaxcross.learn import dqn
-
-
-@dataclass(frozen=True)
-class LearnerConfig:
-    """The DQN hyper-parameters of one training phase (shared by all models in it)."""
-
-    hidden: tuple[int, ...] = (64, 64)
-    envs_per_model: int = 16
-    buffer_size: int = 32_768
-    batch_size: int = 128
-    updates_per_iteration: int = 1
-    gamma: float = 0.99
-    lr: float = 5e-4
-    lr_end: float = 5e-5
-    max_grad_norm: float = 10.0
-    double_dqn: bool = True
-    tau: float = 0.01
-    target_update_period: int = 1
-    learning_starts: int = 2_048
-    epsilon_start: float = 1.0
-    epsilon_end: float = 0.02
-    epsilon_fraction: float = 0.2
-    softmax_exploration: bool = False
-    max_hold: int = 1
-    reward_scale: float = 0.01
-    reward_floor: float = -4_000.0
-    n_step: int = 1
-    iterations: int = 10_000
-    chunk_iterations: int = 500
-
-    def __post_init__(self):
-        if self.buffer_size % self.envs_per_model:
-            raise ValueError(f"buffer_size ({self.buffer_size}) must be a multiple of "
-                             f"envs_per_model ({self.envs_per_model})")
-        if not 1 <= self.n_step <= self.buffer_size // self.envs_per_model:
-            raise ValueError(f"n_step must be between 1 and the buffer's rows, got {self.n_step}")
+from jaxcross.learn.config import LearnerConfig
 
 
 class Buffer(NamedTuple):
