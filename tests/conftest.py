@@ -2,14 +2,33 @@
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+
+
+def _share_compilations() -> None:
+    """One JAX persistent compilation cache for the whole test session: the xdist workers and
+    every subprocess a test starts (train.py, jaxcross.evaluate, experiment) inherit it, so a
+    program compiled once is not compiled again in the next process. The process that creates
+    it (the controller) removes it at exit; a cache named by the caller is left alone."""
+    if "JAX_COMPILATION_CACHE_DIR" in os.environ:
+        return
+    folder = tempfile.mkdtemp(prefix="jaxcross-test-jit-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = folder
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+
+
+_share_compilations()
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 

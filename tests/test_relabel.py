@@ -21,30 +21,28 @@ from jaxcross.learn import dqn, relabel, trainer
 ROOT = Path(__file__).resolve().parents[1]
 
 
-_RESET = jax.jit(jaxcross.reset_to)
+_RESET = jax.jit(jax.vmap(jaxcross.reset_to, in_axes=(0, None, 0)))
+_STEP = jax.jit(jax.vmap(jaxcross.step, in_axes=(0, 0, 0, None)))
 
 
 def _random_transitions(params, n: int, seed: int):
     """``n`` random steps of random states (random car positions and last moves, pedestrians
     close to the car so collisions happen) under one params; the env's own rewards and info."""
     rng = np.random.default_rng(seed)
-    states = []
-    for _ in range(n):
-        direction = int(rng.integers(2))
-        _, s = _RESET(jax.random.key(int(rng.integers(1 << 30))), params, direction)
-        car = np.array([rng.integers(0, 600), rng.integers(150, 330)], np.int32)
-        if rng.random() < 0.2:  # next to the goal, so the goal step and its bonus occur
-            car = np.array([585, 265] if direction == 0 else [-55, 185], np.int32)
-        ped = car + rng.integers(-40, 60, 2)
-        states.append(s.replace(car=jnp.asarray(car),
-                                last_move=jnp.asarray(rng.integers(-3, 4, 2), jnp.int32),
-                                ped=jnp.asarray(ped, s.ped.dtype)))
-    stacked = jax.tree.map(lambda *x: jnp.stack(x), *states)
+    direction = rng.integers(0, 2, n)
+    _, states = _RESET(jax.random.split(jax.random.key(seed), n), params,
+                       jnp.asarray(direction, jnp.int32))
+    car = np.stack([rng.integers(0, 600, n), rng.integers(150, 330, n)], -1)
+    at_goal = rng.random(n) < 0.2  # next to the goal, so the goal step and its bonus occur
+    car[at_goal] = np.where(direction[at_goal, None] == 0, [585, 265], [-55, 185])
+    ped = car + rng.integers(-40, 60, (n, 2))
+    states = states.replace(car=jnp.asarray(car, jnp.int32),
+                            last_move=jnp.asarray(rng.integers(-3, 4, (n, 2)), jnp.int32),
+                            ped=jnp.asarray(ped, states.ped.dtype))
     actions = jnp.asarray(rng.integers(0, 25, n), jnp.int32)
-    keys = jax.random.split(jax.random.key(seed), n)
-    step = jax.jit(jax.vmap(jaxcross.step, in_axes=(0, 0, 0, None)))
-    _, before, reward, _, _, info = step(keys, stacked, actions, params)
-    return stacked, reward, info
+    keys = jax.random.split(jax.random.key(seed + 1), n)
+    _, _, reward, _, _, info = _STEP(keys, states, actions, params)
+    return states, reward, info
 
 
 @pytest.mark.parametrize("preset", ["paper", "reference"])

@@ -1,7 +1,7 @@
 """The vmapped zoo trainer: learning, per-model randomness, resume, export, sharding, NaN-free.
 
 Every in-process run shares one LearnerConfig and one model count, so the jitted chunk is
-compiled once (``make_chunk`` is memoised here for the session)."""
+compiled once (``make_chunk`` is memoised here for the module)."""
 
 from __future__ import annotations
 
@@ -46,11 +46,8 @@ def _fresh():
     return trainer.init_models(keys, params, CFG), params
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _memoised_chunk():
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(trainer, "make_chunk", functools.cache(trainer.make_chunk))
-        yield
+# The per-model learner with its jitted chunk memoised, so every run here compiles it once.
+LEARNER = trainer.PER_MODEL._replace(make_chunk=functools.cache(trainer.make_chunk))
 
 
 def _run(run_dir: Path, *, resume=False, stop_after=None):
@@ -62,7 +59,7 @@ def _run(run_dir: Path, *, resume=False, stop_after=None):
 
     trained, kept = runner.run_phase("base", models, params, CFG, model_names=NAMES,
                                      run_dir=run_dir, checkpoint_every_s=0, resume=resume,
-                                     progress=False, on_chunk=on_chunk)
+                                     progress=False, on_chunk=on_chunk, learner=LEARNER)
     return trained
 
 
@@ -250,7 +247,8 @@ def test_selection_keeps_each_models_best_scoring_weights(tmp_path):
 
     trained, kept = runner.run_phase("base", models, params, CFG, model_names=NAMES,
                                      run_dir=tmp_path, checkpoint_every_s=1e9, resume=False,
-                                     progress=False, select=select, selections=2)
+                                     progress=False, select=select, selections=2,
+                                     learner=LEARNER)
     final = jax.device_get(trained.online)
     chunks = CFG.iterations // CFG.chunk_iterations
     every = max(1, chunks // 2)
