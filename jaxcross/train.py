@@ -14,7 +14,10 @@ written.
 
 from __future__ import annotations
 
+import argparse
+import ast
 import dataclasses
+import inspect
 import json
 import sys
 import time
@@ -22,14 +25,94 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from jaxcross.io import atomic_write
-from jaxcross.learn.config import (
-    TrainConfig,
-    build_parser,
-    config_from_args,
-    load_config,
-    resume_conflicts,
-    use_all_cores,
-)
+from jaxcross.learn.config import QUICK, TrainConfig, load_config, shown, use_all_cores
+
+
+def field_docs(cls) -> dict[str, str]:
+    """Attribute docstrings of a dataclass (the string literal after each field)."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body
+    docs = {}
+    for node, nxt in zip(body, body[1:], strict=False):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(
+            nxt.value, ast.Constant
+        ):
+            docs[node.target.id] = nxt.value.value
+    return docs
+
+
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    """The command line of a zoo run: the run's own flags, then one flag per TrainConfig field
+    (its docstring and default as the help; the flag's value is None unless given)."""
+    parser = argparse.ArgumentParser(prog=prog, description=TRAIN_DESCRIPTION)
+    parser.add_argument("--out", type=Path,
+                        help="run folder, new or empty (default: a new one under runs/)")
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke-run budget (a few minutes): sets the fields marked --quick")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from its checkpoints, with its saved "
+                             "settings (flags that differ from them are refused)")
+    parser.add_argument("--keep-checkpoints", action="store_true",
+                        help="keep checkpoints/ after the run succeeds (default: removed; "
+                             "they hold the replay buffers)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    docs = field_docs(TrainConfig)
+    for f in dataclasses.fields(TrainConfig):
+        default = f"default: {shown(f.default)}"
+        if f.name in QUICK:
+            default += f"; --quick: {shown(QUICK[f.name])}"
+        help_text = f"{docs.get(f.name, '')} ({default})".strip().replace("%", "%%")
+        if f.type == "bool":
+            parser.add_argument(flag(f.name), type=_parse_bool, default=None, metavar="BOOL",
+                                help=help_text)
+        elif f.name == "hidden":
+            parser.add_argument(flag(f.name), type=int, nargs="+", default=None, metavar="WIDTH",
+                                help=help_text)
+        else:
+            kind = {"int": int, "float": float, "str": str}[f.type]
+            parser.add_argument(flag(f.name), type=kind, default=None, help=help_text)
+    return parser
+
+
+TRAIN_DESCRIPTION = ("Train the whole model zoo (phase 1: base and fixed-reward models; phase 2: "
+                     "the 125 variants), evaluate it and export it to the run folder.")
+
+
+def flag(name: str) -> str:
+    """The command-line flag of a TrainConfig field."""
+    return "--" + name.replace("_", "-")
+
+
+def _parse_bool(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    overrides = {}
+    for f in dataclasses.fields(TrainConfig):
+        value = getattr(args, f.name)
+        if value is not None:
+            overrides[f.name] = tuple(value) if f.name == "hidden" else value
+    return TrainConfig.quick(**overrides) if args.quick else TrainConfig(**overrides)
+
+
+def resume_conflicts(args: argparse.Namespace, saved: TrainConfig) -> list[str]:
+    """The settings the command line asks for that differ from the run's saved ones, each as
+    ``--lr 0.1 (run: 0.0005)``; ``--quick`` asks for its whole budget (QUICK)."""
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
+             if getattr(args, f.name) is not None}
+    asked = {**(QUICK if args.quick else {}), **given}
+    conflicts = []
+    for name, value in asked.items():
+        value = tuple(value) if name == "hidden" else value
+        if value != getattr(saved, name):
+            origin = flag(name) if name in given else f"--quick's {flag(name)}"
+            conflicts.append(f"{origin} {shown(value)} (run: {shown(getattr(saved, name))})")
+    return conflicts
 
 
 class Refused(Exception):
@@ -47,10 +130,12 @@ def main(argv: list[str] | None = None) -> int:
 
     from jaxcross.learn.pipeline import train_zoo
     from jaxcross.learn.runner import CheckpointError, prune_checkpoints
+    from jaxcross.view.plots import plot_run
 
     started = time.monotonic()
     try:
-        summary = train_zoo(cfg, run_dir, resume=args.resume, progress=not args.no_progress)
+        summary = train_zoo(cfg, run_dir, resume=args.resume, progress=not args.no_progress,
+                            figures=plot_run)
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -16,6 +16,7 @@ import pytest
 from jaxcross.core.presets import make_params, with_pedestrian
 from jaxcross.core.types import ACTION_MOVES, stack_params
 from jaxcross.io import strict_json
+from jaxcross.learn import escape
 from jaxcross.learn import evaluate as ev
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -320,7 +321,7 @@ def test_rect_gap_is_euclidean_between_rects_and_zero_when_touching():
 # ------------------------------------------------------------------------ the adversarial check
 
 def test_dash_escape_search_on_hand_made_cases():
-    f = ev.dash_escapable
+    f = escape.dash_escapable
     # the car already overlaps the pedestrian's path: no move of at most 3 px clears it
     assert not f((290, 290), (312, 298), direction=0)
     # just above it in its column: flee upwards (3 px/step against its 2)

@@ -26,7 +26,8 @@ import yaml
 
 from jaxcross import train as train_cli
 from jaxcross.learn import runner, trainer
-from jaxcross.learn.config import QUICK, RANGES, TrainConfig, build_parser, resume_conflicts
+from jaxcross.learn.config import QUICK, RANGES, TrainConfig
+from jaxcross.train import build_parser, resume_conflicts
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -270,7 +271,7 @@ def test_a_checkpoint_error_during_the_run_is_one_line_from_train_py(tmp_path, c
 
 # Item 9: checkpoints pruned when the run succeeds.
 
-def _fake_train_zoo(cfg, run_dir, *, resume=False, progress=True):
+def _fake_train_zoo(cfg, run_dir, *, resume=False, progress=True, figures=None):
     """What train_zoo leaves behind, without training: two phase checkpoints and the zoo."""
     (run_dir / "checkpoints").mkdir(exist_ok=True)
     for phase in ("base", "finetune"):

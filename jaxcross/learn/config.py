@@ -1,12 +1,11 @@
-"""The zoo run's typed configuration and its command line (no JAX imported here, so
-``train.py`` can set XLA flags before JAX starts)."""
+"""The zoo run's typed configuration: ``TrainConfig`` (what a run depends on, checked field by
+field), the per-phase ``LearnerConfig`` it derives, and a saved run's ``config.json``. No JAX
+imported here, so ``jaxcross.train`` can set XLA flags before JAX starts; the command line built
+from these fields is ``jaxcross.train``'s."""
 
 from __future__ import annotations
 
-import argparse
-import ast
 import dataclasses
-import inspect
 import json
 import math
 import os
@@ -296,7 +295,7 @@ def _check_ranges(cfg: TrainConfig) -> None:
     trainer would otherwise only hit after the run folder is written."""
     for name, (ok, allowed) in RANGES.items():
         if not ok(getattr(cfg, name)):
-            raise ValueError(f"{name} must be {allowed}, got {_shown(getattr(cfg, name))}")
+            raise ValueError(f"{name} must be {allowed}, got {shown(getattr(cfg, name))}")
     for envs in ("base_envs", "finetune_envs"):
         if cfg.buffer_size % getattr(cfg, envs):
             raise ValueError(f"buffer_size ({cfg.buffer_size}) must be a multiple of {envs} "
@@ -312,100 +311,13 @@ def _check_ranges(cfg: TrainConfig) -> None:
                          f"{cfg.finetune_groups}")
 
 
-def _shown(value) -> str:
+def shown(value) -> str:
     """A value as it is typed on the command line (hidden widths space-separated)."""
     if isinstance(value, tuple):
         return " ".join(map(str, value)) or "(none)"
     if isinstance(value, bool):
         return str(value).lower()
     return str(value)
-
-
-def field_docs(cls) -> dict[str, str]:
-    """Attribute docstrings of a dataclass (the string literal after each field)."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body
-    docs = {}
-    for node, nxt in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(
-            nxt.value, ast.Constant
-        ):
-            docs[node.target.id] = nxt.value.value
-    return docs
-
-
-def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
-    """The command line of a zoo run: the run's own flags, then one flag per TrainConfig field
-    (its docstring and default as the help; the flag's value is None unless given)."""
-    parser = argparse.ArgumentParser(prog=prog, description=TRAIN_DESCRIPTION)
-    parser.add_argument("--out", type=Path,
-                        help="run folder, new or empty (default: a new one under runs/)")
-    parser.add_argument("--quick", action="store_true",
-                        help="smoke-run budget (a few minutes): sets the fields marked --quick")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue the run in --out from its checkpoints, with its saved "
-                             "settings (flags that differ from them are refused)")
-    parser.add_argument("--keep-checkpoints", action="store_true",
-                        help="keep checkpoints/ after the run succeeds (default: removed; "
-                             "they hold the replay buffers)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    docs = field_docs(TrainConfig)
-    for f in dataclasses.fields(TrainConfig):
-        default = f"default: {_shown(f.default)}"
-        if f.name in QUICK:
-            default += f"; --quick: {_shown(QUICK[f.name])}"
-        help_text = f"{docs.get(f.name, '')} ({default})".strip().replace("%", "%%")
-        if f.type == "bool":
-            parser.add_argument(flag(f.name), type=_parse_bool, default=None, metavar="BOOL",
-                                help=help_text)
-        elif f.name == "hidden":
-            parser.add_argument(flag(f.name), type=int, nargs="+", default=None, metavar="WIDTH",
-                                help=help_text)
-        else:
-            kind = {"int": int, "float": float, "str": str}[f.type]
-            parser.add_argument(flag(f.name), type=kind, default=None, help=help_text)
-    return parser
-
-
-TRAIN_DESCRIPTION = ("Train the whole model zoo (phase 1: base and fixed-reward models; phase 2: "
-                     "the 125 variants), evaluate it and export it to the run folder.")
-
-
-def flag(name: str) -> str:
-    """The command-line flag of a TrainConfig field."""
-    return "--" + name.replace("_", "-")
-
-
-def _parse_bool(text: str) -> bool:
-    if text.lower() in ("1", "true", "yes", "on"):
-        return True
-    if text.lower() in ("0", "false", "no", "off"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
-
-
-def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    overrides = {}
-    for f in dataclasses.fields(TrainConfig):
-        value = getattr(args, f.name)
-        if value is not None:
-            overrides[f.name] = tuple(value) if f.name == "hidden" else value
-    return TrainConfig.quick(**overrides) if args.quick else TrainConfig(**overrides)
-
-
-def resume_conflicts(args: argparse.Namespace, saved: TrainConfig) -> list[str]:
-    """The settings the command line asks for that differ from the run's saved ones, each as
-    ``--lr 0.1 (run: 0.0005)``; ``--quick`` asks for its whole budget (QUICK)."""
-    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
-             if getattr(args, f.name) is not None}
-    asked = {**(QUICK if args.quick else {}), **given}
-    conflicts = []
-    for name, value in asked.items():
-        value = tuple(value) if name == "hidden" else value
-        if value != getattr(saved, name):
-            origin = flag(name) if name in given else f"--quick's {flag(name)}"
-            conflicts.append(f"{origin} {_shown(value)} (run: {_shown(getattr(saved, name))})")
-    return conflicts
 
 
 def load_config(path: Path) -> TrainConfig:

@@ -6,7 +6,7 @@
 from __future__ import annotations
 
 import dataclasses
-import json
+from collections.abc import Callable
 from pathlib import Path
 
 import jax
@@ -168,8 +168,11 @@ def to_zoo_layers(online) -> dict[str, np.ndarray]:
     return out
 
 
-def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True) -> list[str]:
-    """Run both phases, evaluate, export; returns summary lines."""
+def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True,
+              figures: Callable[[Path, list[dict], dict], None] | None = None) -> list[str]:
+    """Run both phases, evaluate, export; returns summary lines. ``figures(run_dir, models,
+    suite)``, given by the caller (``jaxcross.view.plots.plot_run`` from ``jaxcross.train``),
+    draws the run's figures last: the learner imports no drawing code."""
     base_specs, variant_specs = phase_models(cfg)
     common = dict(run_dir=run_dir, checkpoint_every_s=cfg.checkpoint_every_s, resume=resume,
                   progress=progress, selections=cfg.selections)
@@ -210,7 +213,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
               for i in range(len(cfg.hidden) + 1)]
     jlayers = [(jax.numpy.asarray(w), jax.numpy.asarray(b)) for w, b in layers]
     shift, scale = jax.numpy.asarray(dqn.INPUT_SHIFT), jax.numpy.asarray(dqn.INPUT_SCALE)
-    finish = runner.Stages(4, progress)  # evaluation, suite, export, figures
+    finish = runner.Stages(3 + (figures is not None), progress)  # evaluation, suite, export
     finish.step(f"evaluation ({cfg.eval_episodes} episodes per direction per model)")
     metrics = evaluate_layers(jlayers, shift, scale, _params(specs, cfg),
                               episodes=cfg.eval_episodes, seed=cfg.seed + 1)
@@ -237,8 +240,9 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
         "pedestrian": cfg.pedestrian, "episodes_per_direction": cfg.eval_episodes,
         "models": {m["name"]: m["evaluation"] for m in models_meta},
         "suite_episodes_per_direction": cfg.suite_episodes, "pedestrians": suite})
-    finish.step("figures")
-    _figures(run_dir, models_meta, suite)
+    if figures is not None:
+        finish.step("figures")
+        figures(run_dir, models_meta, suite)
     finish.close()
     return _summary(models_meta, suite, specs)
 
@@ -262,20 +266,6 @@ def _env_summary(preset: str) -> dict:
     p = make_params(preset)
     return {k: np.asarray(v).tolist() for k, v in dataclasses.asdict(p).items()
             if k != "exponents"}
-
-
-def _figures(run_dir: Path, models_meta: list[dict], suite: dict) -> None:
-    from jaxcross.view import plots
-
-    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()
-            if line.strip()]
-    plots.plot_learning_curves(rows, run_dir / "learning_curves.png")
-    plots.plot_variant_heatmaps(models_meta, run_dir / "variant_heatmaps.png")
-    episodes = models_meta[0]["evaluation"]["episodes"]
-    plots.plot_variant_behaviour(models_meta, run_dir / "variant_behaviour.png",
-                                 title=f"Behaviour by θ ({episodes} greedy episodes per model)")
-    if suite:
-        plots.plot_pedestrian_suite(suite, run_dir / "pedestrian_suite.png")
 
 
 def _summary(models_meta: list[dict], suite: dict, specs: list[ModelSpec]) -> list[str]:

@@ -17,6 +17,7 @@ Inputs are plain data, as the trainer writes them:
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -470,6 +471,22 @@ def plot_cross_returns(result: Mapping, path, title: str | None = None) -> Path:
                  f"{result.get('pairwise_win_rate', float('nan')):.1%}")
     fig.suptitle(head, fontsize=11)
     return save_figure(fig, path, dpi=110)
+
+
+def plot_run(run_dir: Path, models: Sequence[Mapping], suite: Mapping) -> None:
+    """A finished zoo run's figures in its folder: learning curves (its ``metrics.jsonl``),
+    variant heat maps and behaviour by θ (``models``: the manifest's entries), and the
+    pedestrian suite when it ran (``suite``: pedestrian → model → metrics)."""
+    run_dir = Path(run_dir)
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()
+            if line.strip()]
+    plot_learning_curves(rows, run_dir / "learning_curves.png")
+    plot_variant_heatmaps(models, run_dir / "variant_heatmaps.png")
+    episodes = models[0]["evaluation"]["episodes"]
+    plot_variant_behaviour(models, run_dir / "variant_behaviour.png",
+                           title=f"Behaviour by θ ({episodes} greedy episodes per model)")
+    if suite:
+        plot_pedestrian_suite(suite, run_dir / "pedestrian_suite.png")
 
 
 def _block_ticks(names: Sequence[str]) -> tuple[list[int], list[str]]:
