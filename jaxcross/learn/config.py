@@ -27,54 +27,41 @@ def use_all_cores(max_devices: int = 8) -> None:
 class LearnerConfig:
     """The DQN settings of one training phase, shared by every model in it: what
     ``jaxcross.learn.trainer`` and ``jaxcross.learn.relabel`` run on. A zoo run derives one per
-    phase from its ``TrainConfig`` (``TrainConfig.base``, ``TrainConfig.finetune``)."""
+    phase from its ``TrainConfig`` (``TrainConfig.base``, ``TrainConfig.finetune``); a field
+    means what the ``TrainConfig`` field of the same name says (``base_``/``finetune_``
+    prefixed where the phases differ: ``batch_size`` is ``base_batch``, ``max_hold``
+    ``base_max_hold``, ...), so only the settings a run derives are described here."""
 
     hidden: tuple[int, ...] = (64, 64)
-    """Hidden layer widths of the Q-network."""
     envs_per_model: int = 16
     """Parallel envs per model (per group of heads in phase 2)."""
     buffer_size: int = 32_768
-    """Replay capacity per model, a multiple of ``envs_per_model``."""
     batch_size: int = 128
-    """Minibatch size of a gradient step."""
     updates_per_iteration: int = 1
     """Gradient steps after every env step."""
     gamma: float = 0.99
-    """Discount factor."""
     lr: float = 5e-4
-    """Adam learning rate at the start (decays linearly to ``lr_end``)."""
     lr_end: float = 5e-5
-    """Learning rate at the end of ``iterations``."""
     max_grad_norm: float = 10.0
-    """Global gradient-norm clip."""
     double_dqn: bool = True
-    """The online network picks the next action, the target network values it."""
     tau: float = 0.01
-    """Polyak rate of the target network (1.0 = hard copy)."""
     target_update_period: int = 1
-    """Gradient steps between target-network updates."""
     learning_starts: int = 2_048
     """Env steps (all envs of a model together) before the first gradient step."""
     epsilon_start: float = 1.0
     """ε at the start; it decays linearly to ``epsilon_end`` over ``epsilon_fraction``."""
     epsilon_end: float = 0.02
-    """ε after the decay."""
     epsilon_fraction: float = 0.2
     """Share of ``iterations`` over which ε decays."""
     softmax_exploration: bool = False
-    """The original's exploration: ε-uniform, else sample softmax(Q) over valid actions."""
     max_hold: int = 1
-    """A random action is held for a log-uniform 1..N steps (ε-z-greedy); 1 = plain ε-greedy."""
     reward_scale: float = 0.01
-    """Rewards are multiplied by this for learning."""
     reward_floor: float = -4_000.0
     """−∞ (the reference collision) is replaced by this, before scaling."""
     n_step: int = 1
-    """n-step returns for the TD target."""
     iterations: int = 10_000
     """Iterations of the phase."""
     chunk_iterations: int = 500
-    """Iterations per jitted call."""
 
     def __post_init__(self):
         if self.buffer_size % self.envs_per_model:
