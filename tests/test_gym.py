@@ -336,10 +336,10 @@ def test_one_compile_serves_every_preset_theta_and_reward():
     env = gym.make(ENV_ID)
     env.reset(seed=0)
     env.step(0)
-    sizes = (jgym._RESET._cache_size(), jgym._STEP._cache_size())
+    sizes = (jgym.kernels.RESET._cache_size(), jgym.kernels.STEP._cache_size())
     for kwargs in (dict(preset="reference"), dict(theta=(2, -2, 1)), dict(reward="fixed"),
                    dict(preset="reference", reward="fixed", theta=(-1, 0, 2))):
         other = gym.make(ENV_ID, **kwargs)
         other.reset(seed=1)
         other.step(3)
-    assert (jgym._RESET._cache_size(), jgym._STEP._cache_size()) == sizes
+    assert (jgym.kernels.RESET._cache_size(), jgym.kernels.STEP._cache_size()) == sizes
