@@ -154,7 +154,7 @@ def test_drive_files_are_validated(tmp_path):
 
 
 def test_identical_frames_still_count(tmp_path):
-    from experiment.replay import save_gif
+    from experiment.video import save_gif
 
     params = make_params("paper")
     make = lambda: live.LiveEpisode(params, live.RecordedDriver([24] * 9), None, "blue", 0, 0)
