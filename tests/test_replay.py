@@ -198,7 +198,7 @@ def _frames(gif) -> list[np.ndarray]:
 
 
 def test_compare_gif_frame_count_width_and_status(shared_data, tmp_path, capsys):
-    from experiment.replay import STATUS_RGB, STRIP_H
+    from experiment.side_by_side import STATUS_RGB, STRIP_H
 
     gif, traj = tmp_path / "cmp.gif", tmp_path / "cmp.json"
     # seed 1: "fixed" hits the pedestrian at step 73, 3.0_3.0_0.33 reaches its goal at 239
@@ -236,7 +236,7 @@ def test_compare_gif_frame_count_width_and_status(shared_data, tmp_path, capsys)
 
 
 def test_compare_with_itself_gives_identical_panels(shared_data, tmp_path, capsys):
-    from experiment.replay import STRIP_H
+    from experiment.side_by_side import STRIP_H
 
     gif, traj = tmp_path / "self.gif", tmp_path / "self.json"
     assert cli(["replay", "--zoo", _published(shared_data), "--compare", B, B, "--seed", "1",
@@ -254,7 +254,8 @@ def test_compare_with_itself_gives_identical_panels(shared_data, tmp_path, capsy
 def test_compare_pedestrian_shares_its_draws(shared_data):
     """Common random numbers: the same spawn and draws in both panels, so a pedestrian that
     ignores the car walks the same path (the paper's, and a random walker that sidesteps)."""
-    from experiment.replay import PairEpisode, plan
+    from experiment.replay import plan
+    from experiment.side_by_side import PairEpisode
 
     for walker in ([], ["--walker", "sidesteps"]):
         args = _args("--zoo", _published(shared_data), "--compare", A, B, "--seed", "1",
@@ -299,7 +300,8 @@ def test_compare_plays_in_the_window_loop(shared_data):
     """Live: live.run_window plays the pair as it is, in a window made two panels wide."""
     import pygame
 
-    from experiment.replay import STRIP_H, PairRenderer, plan
+    from experiment.replay import plan
+    from experiment.side_by_side import STRIP_H, PairRenderer
 
     factories = plan(_args("--zoo", _published(shared_data), "--compare", A, B,
                            "--episodes", "2"))
