@@ -161,6 +161,13 @@ def oracle_rollout(layers, shift, scale, params, spawn, steps):
     """An independent greedy rollout: ``jaxcross.core.env.step_with_draws`` in a fixed-length scan
     (no early exit), recording every step; per direction and episode. ``near_tie`` marks steps
     whose best two valid Q-values are within ``NEAR_TIE``."""
+    return jax.tree.map(np.asarray, _oracle(layers, shift, scale, params, spawn, steps))
+
+
+@jax.jit
+def _oracle(layers, shift, scale, params, spawn, steps):
+    """The oracle's program: the policy and params are arguments, not constants, so every model
+    of a test (and every test) runs the one compilation."""
     from jaxcross.core.env import initial_state_with_draws, observe, step_with_draws
     from jaxcross.learn import dqn
 
@@ -184,8 +191,8 @@ def oracle_rollout(layers, shift, scale, params, spawn, steps):
 
         return jax.lax.scan(body, (state, observe(state), jnp.array(False)), step_draws)[1]
 
-    run = jax.jit(jax.vmap(jax.vmap(episode, in_axes=(None, 0, 0)), in_axes=(0, 0, 0)))
-    return jax.tree.map(np.asarray, run(jnp.arange(2), spawn, steps))
+    return jax.vmap(jax.vmap(episode, in_axes=(None, 0, 0)), in_axes=(0, 0, 0))(
+        jnp.arange(2), spawn, steps)
 
 
 def oracle_counts(rec) -> dict:

@@ -108,9 +108,11 @@ def test_every_head_learns_from_the_shared_stream_and_the_heads_diverge():
 
 def test_quick_zoo_variants_differ_in_weights_and_trajectories(tmp_path):
     run = tmp_path / "run"
+    # the quick run, with the fewest selection and evaluation episodes (they are not tested here)
     result = subprocess.run([sys.executable, "train.py", "--quick", "--out", str(run),
-                             "--no-progress"], cwd=ROOT, capture_output=True, text=True,
-                            timeout=600)
+                             "--select-episodes", "2", "--eval-episodes", "2",
+                             "--suite-episodes", "1", "--no-progress"],
+                            cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
     from jaxcross.zoo import load
 
