@@ -40,7 +40,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from experiment import raters as raters_mod  # noqa: E402
-from experiment.selectors import population_prior  # noqa: E402
+from experiment.selectors import fit_deviation, population_prior  # noqa: E402
 from experiment.session import DIRECTIONS, Session, SessionConfig  # noqa: E402
 from experiment.simulate import (  # noqa: E402
     BatchRunner,
@@ -56,7 +56,10 @@ FIXED = len(GRID)  # the fixed model's row in the behaviour bank
 SELECTORS = ("paper", "bayes", "bayes-behaviour", "bayes-prior", "bayes-prior-behaviour")
 """``paper`` and ``bayes`` as in the experiment; ``-behaviour``: the joint kernel over each
 variant's measured behaviour (``behaviour_features``); ``-prior``: a population prior fitted on
-the raters before this one (``population_prior``, earlier-only: rater i sees raters 0…i−1)."""
+the raters before this one (``population_prior``, earlier-only: rater i sees raters 0…i−1), its
+deviation kernel refitted every ``REFIT`` raters (``fit_deviation`` takes seconds; still on
+earlier raters only)."""
+REFIT = 10
 
 
 def behaviour_features(bank) -> np.ndarray:
@@ -86,13 +89,15 @@ def run_selector(name: str, raters, bank, config_kw: dict, seed: int) -> dict:
     selection) took."""
     per_direction = len(bank[0]) // len(DIRECTIONS)
     features = behaviour_features(bank) if name.endswith("-behaviour") else None
-    chosen, seconds, earlier = [], [], []
-    for r in raters:
+    chosen, seconds, earlier, deviation = [], [], [], None
+    for i, r in enumerate(raters):
         session_seed = int(np.random.SeedSequence((seed, r.index)).generate_state(1)[0]
                            % (2**31 - 1))
         options = {} if name == "paper" else {"features": features}
         if "-prior" in name:
-            options["prior"] = population_prior(earlier)
+            if i % REFIT == 0 or deviation is None:
+                deviation = fit_deviation(earlier)
+            options["prior"] = population_prior(earlier, deviation=deviation)
         session = Session(SessionConfig(**config_kw, selector=name.split("-")[0],
                                         seed=session_seed), selector_options=options)
         picks, seen = [], []
@@ -144,6 +149,29 @@ def block1_split(chosen: np.ndarray, scores: np.ndarray, stars: np.ndarray) -> d
                for k, v in part.items()}}
 
 
+def identifiability(scores: np.ndarray, stars: np.ndarray) -> dict:
+    """How far θ can be told from noise-free ratings at all, over the raters: per ε, the mean
+    number of variants rated within ε of the rater's best and the mean L1 |θ − θ*| among them
+    (the L1 a selector that gets regret ≤ ε may still show); and the L1 and regret of the
+    population's best variant, the mean noise-free rating of the *other* raters (what a selector
+    that learns nothing of the rater but knows the population exactly would show)."""
+    overall = scores[:, :len(GRID)].mean(axis=2)
+    gap = overall.max(axis=1, keepdims=True) - overall
+    l1 = np.abs(GRID[None] - stars[:, None]).sum(axis=2)
+    out = {}
+    for eps in (0.02, 0.05, 0.1):
+        near = gap <= eps
+        out[f"within_{eps}"] = {"variants": round(float(near.sum(1).mean()), 2),
+                                "mean_l1": round(float(((l1 * near).sum(1) / near.sum(1))
+                                                       .mean()), 3)}
+    others = (overall.sum(0, keepdims=True) - overall) / max(len(overall) - 1, 1)
+    pick = others.argmax(axis=1)
+    rows = np.arange(len(overall))
+    out["population_best"] = {"l1": round(float(l1[rows, pick].mean()), 3),
+                              "regret": round(float(gap[rows, pick].mean()), 3)}
+    return out
+
+
 def benchmark(zoo_path, n: int = 124, seed: int = 0, walkers: int = 8,
               selectors=SELECTORS, config_kw: dict | None = None) -> dict:
     from jaxcross.zoo import load
@@ -166,6 +194,7 @@ def benchmark(zoo_path, n: int = 124, seed: int = 0, walkers: int = 8,
            "load_average_at_start": [round(x, 2) for x in os.getloadavg()],
            "best_variant_rating": round(float(scores[:, :len(GRID)].mean(axis=2).max(axis=1)
                                               .mean()), 3),
+           "identifiability": identifiability(scores, stars),
            "selectors": {}}
     curves = {}
     for name in selectors:

@@ -16,7 +16,7 @@ from, is part of the selector's saved state: a resumed session takes it from its
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,8 +45,7 @@ class PriorSource:
             raise PriorError(f"--prior {self.folder}: no earlier participant's rated adaptive "
                              f"trials left once {', '.join(sorted(drop))} (the session being "
                              f"run) is left out")
-        prior = population_prior(list(used.values()))
-        return Prior(prior.mean, prior.participants, prior.trials, source={
+        return replace(population_prior(list(used.values())), source={
             "folder": str(self.folder), "sessions": sorted(used), "left_out": len(self.skipped)})
 
 

@@ -26,10 +26,10 @@ rows holds exactly the beliefs of an uninterrupted one. ``state()`` is that stat
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy import linalg
+from scipy import linalg, optimize
 from threadpoolctl import ThreadpoolController
 
 from jaxcross.spec import likert_to_theta, variant_grid
@@ -100,11 +100,13 @@ class Prior:
     participants: int  # how many earlier participants it was fitted on
     trials: int  # how many of their adaptive trials
     source: Mapping | None = None  # where it came from (``experiment.prior``: folder, sessions)
+    deviation: Kernel | None = None  # a participant's deviation from it (``fit_deviation``)
 
     def state(self) -> dict:
         """As JSON; the mean at full precision, so ``from_state`` gives back the very prior."""
         return {"participants": self.participants, "trials": self.trials,
                 "source": None if self.source is None else dict(self.source),
+                "deviation": None if self.deviation is None else _fields(self.deviation),
                 "mean": self.mean.tolist()}
 
     @classmethod
@@ -120,34 +122,117 @@ class Prior:
         if mean.shape != (len(_GRID), 3) or not np.isfinite(mean).all():
             raise ValueError(f"the saved population prior's mean is {mean.shape}, not a finite "
                              f"({len(_GRID)}, 3)")
-        return cls(mean, participants, trials, state.get("source"))
+        try:
+            deviation = None if state.get("deviation") is None else Kernel(**state["deviation"])
+        except TypeError:
+            raise ValueError("the saved population prior's deviation is not a kernel") from None
+        return cls(mean, participants, trials, state.get("source"), deviation)
 
 
-def population_prior(sessions: Sequence[Sequence[tuple]], kernel: Kernel | None = None) -> Prior:
+def population_prior(sessions: Sequence[Sequence[tuple]], kernel: Kernel | None = None,
+                     deviation: Kernel | None = None) -> Prior:
     """The population's mean rating function from earlier participants' observations
-    (``sessions``: per participant, (θ, ratings) of each adaptive trial).
+    (``sessions``: per participant, (θ, ratings) of each adaptive trial), and how far one
+    participant deviates from it.
 
-    GP regression of every observation pooled (``kernel`` over θ), each treated as the population
-    mean plus that participant's deviation (of the kernel's variance) plus rating noise, as if
-    independent; with many participants the mean is close to each variant's average rating, with
-    few it shrinks toward 0 (no opinion). Exact: a 125-variant solve on per-variant sums."""
+    The mean: GP regression of every observation pooled (``kernel`` over θ), each treated as the
+    population mean plus that participant's deviation (of the kernel's variance) plus rating
+    noise, as if independent; with many participants it is close to each variant's average
+    rating, with few it shrinks toward 0 (no opinion). Exact: a 125-variant solve on per-variant
+    sums. The deviation: ``deviation`` if given, else fitted to the earlier participants
+    (``fit_deviation``) — the kernel a new participant's own GP then uses."""
     kernel = kernel or Kernel()
+    matrices = [kernel.matrix(a) for a in range(3)]
+    count, total = _sums(sessions)
+    mean = _pooled_mean(count, total, kernel, matrices)
+    if deviation is None:
+        deviation = fit_deviation(sessions, kernel, matrices)
+    return Prior(mean, sum(1 for obs in sessions if len(obs)), int(count.sum()),
+                 deviation=deviation)
+
+
+def _sums(sessions) -> tuple[np.ndarray, np.ndarray]:
+    """(count float[125], sum of ratings float[125, 3]) of every observation of ``sessions``."""
     count, total = np.zeros(len(_GRID)), np.zeros((len(_GRID), 3))
     for obs in sessions:
         for theta, ratings in obs:
             i = _INDEX[tuple(int(v) for v in theta)]
             count[i] += 1
             total[i] += np.asarray(ratings, float)
+    return count, total
+
+
+def _pooled_mean(count, total, kernel: Kernel, matrices) -> np.ndarray:
     mean = np.zeros((len(_GRID), 3))
     seen = np.flatnonzero(count)
     if len(seen):
         spread = kernel.level_sd ** 2 + kernel.own_sd ** 2 + kernel.joint_sd ** 2
         noise = (kernel.noise_sd ** 2 + spread) / count[seen]
-        for a in range(3):
-            k = kernel.matrix(a)
+        for a, k in enumerate(matrices):
             factor = linalg.cho_factor(k[np.ix_(seen, seen)] + np.diag(noise), lower=True)
             mean[:, a] = k[:, seen] @ linalg.cho_solve(factor, total[seen, a] / count[seen])
-    return Prior(mean, sum(1 for obs in sessions if len(obs)), int(count.sum()))
+    return mean
+
+
+_AMPLITUDES = ("level_sd", "own_sd", "joint_sd", "noise_sd")
+_AMPLITUDE_BOUNDS = (0.02, 3.0)
+
+
+def fit_deviation(sessions: Sequence[Sequence[tuple]], kernel: Kernel | None = None,
+                  matrices=None) -> Kernel | None:
+    """``kernel`` with its four amplitudes (level, own, joint, noise sd) fitted to how earlier
+    participants deviate from the population (type-II maximum likelihood, ``scipy.optimize``
+    L-BFGS-B with the exact gradient); None with fewer than 2 participants.
+
+    Each participant's ratings minus the population mean fitted without them (leave-one-out, so
+    a participant's own ratings do not shrink their deviation) are one draw of the GP; the log
+    marginal likelihood is summed over participants and aspects. The length scales stay as
+    designed: the amplitudes say how much to trust one participant's ratings against the
+    population's, which is what a few trials can use (on the benchmark's raters the fit finds a
+    rating noise of ~1.6 points, not the 1.0 assumed without data: one car drives differently
+    from crossing to crossing and a collision is rated −3)."""
+    kernel = kernel or Kernel()
+    matrices = matrices or [kernel.matrix(a) for a in range(3)]
+    people = [obs for obs in sessions if len(obs)]
+    if len(people) < 2:
+        return None
+    count, total = _sums(people)
+    n = max(len(obs) for obs in people)
+    x, mask = np.zeros((len(people), n), int), np.zeros((len(people), n), bool)
+    resid = np.zeros((3, len(people), n))
+    for p, obs in enumerate(people):
+        own_count, own_total = _sums([obs])
+        loo = _pooled_mean(count - own_count, total - own_total, kernel, matrices)
+        idx = [_INDEX[tuple(int(v) for v in t)] for t, _ in obs]
+        x[p, :len(obs)], mask[p, :len(obs)] = idx, True
+        resid[:, p, :len(obs)] = (np.array([r for _, r in obs], float) - loo[idx]).T
+    pair = (mask[:, :, None] & mask[:, None, :]).astype(float)
+    eye = np.eye(n)[None] * mask[:, :, None]
+    pad = np.eye(n)[None] * ~mask[:, :, None]  # unit diagonal where a participant has no trial
+    own = [np.exp(-0.5 * (_GRID[:, None, a] - _GRID[None, :, a]) ** 2 / kernel.own_length ** 2)
+           for a in range(3)]
+    joint = np.exp(-0.5 * ((_GRID[:, None] - _GRID[None]) ** 2).sum(-1) / kernel.joint_length ** 2)
+    sub = lambda m: m[x[:, :, None], x[:, None, :]] * pair  # noqa: E731
+    parts = [(pair, sub(own[a]), sub(joint), eye) for a in range(3)]
+
+    def nll(log_sd):
+        var = np.exp(2 * log_sd)
+        value, grad = 0.0, np.zeros(len(var))
+        for a in range(3):
+            cov = sum(v * m for v, m in zip(var, parts[a], strict=True)) + pad
+            inv = np.linalg.inv(cov)
+            alpha = (inv @ resid[a][..., None])[..., 0]
+            value += 0.5 * (alpha * resid[a]).sum() + 0.5 * np.linalg.slogdet(cov)[1].sum()
+            w = inv - alpha[:, :, None] * alpha[:, None, :]
+            grad += np.array([(w * m).sum() * v for v, m in zip(var, parts[a], strict=True)])
+        return value, grad
+
+    start = np.log([getattr(kernel, k) for k in _AMPLITUDES])
+    bounds = [tuple(np.log(_AMPLITUDE_BOUNDS))] * len(start)
+    with _THREADS.limit(limits=1, user_api="blas"):
+        fit = optimize.minimize(nll, start, jac=True, method="L-BFGS-B", bounds=bounds)
+    return replace(kernel, **{k: float(v) for k, v in zip(_AMPLITUDES, np.exp(fit.x),
+                                                           strict=True)})
 
 
 class BayesSelector:
@@ -164,7 +249,7 @@ class BayesSelector:
     def __init__(self, seed: int = 0, kernel: Kernel | None = None,
                  prior: Prior | None = None, features: np.ndarray | None = None):
         self.seed = int(seed)
-        self.kernel = kernel or Kernel()
+        self.kernel = kernel or (prior and prior.deviation) or Kernel()
         self.prior = prior
         self.features = None if features is None else np.asarray(features, float)
         self._mean0 = np.zeros((len(_GRID), 3)) if prior is None else prior.mean
@@ -232,7 +317,7 @@ class BayesSelector:
         mean, sd = self.posterior()
         return {
             "selector": self.name, "seed": self.seed,
-            "kernel": {k: getattr(self.kernel, k) for k in Kernel.__dataclass_fields__},
+            "kernel": _fields(self.kernel),
             "prior": None if self.prior is None else self.prior.state(),
             "features": None if self.features is None else np.round(self.features, 6).tolist(),
             "observations": [{"trial": t, "theta": [int(v) for v in _GRID[x]],
@@ -242,6 +327,10 @@ class BayesSelector:
             "mean": np.round(mean, 6).tolist(), "sd": np.round(sd, 6).tolist(),
             "overall_mean": np.round(mean.mean(axis=1), 6).tolist(),
         }
+
+
+def _fields(kernel: Kernel) -> dict:
+    return {k: getattr(kernel, k) for k in Kernel.__dataclass_fields__}
 
 
 def _best(values: np.ndarray) -> tuple[int, int, int]:

@@ -15,6 +15,7 @@ from experiment.analysis import analyse
 from experiment.selectors import (
     BayesSelector,
     PaperSelector,
+    Prior,
     make_selector,
     population_prior,
     same_state,
@@ -426,3 +427,29 @@ def test_bad_prior_on_the_command_line_is_one_line_exit_2_and_writes_nothing(
             "paper": "needs --selector bayes (not paper)", "run": "no such folder"}[case]
     assert err.startswith(f"error: --prior {tmp_path / folder}") and want in err, err
     assert not (tmp_path / "out").exists()
+
+
+def test_the_deviation_kernel_is_fitted_to_how_earlier_participants_differ():
+    """Participants drawn from a known GP around a shared rating function: the fit recovers the
+    rating noise and the level spread; with one participant there is nothing to fit."""
+    from dataclasses import replace
+
+    from experiment.selectors import _GRID, Kernel, fit_deviation
+
+    true = replace(Kernel(), level_sd=0.5, own_sd=0.3, joint_sd=0.4, noise_sd=1.5)
+    rng = np.random.default_rng(0)
+    shared = 2.0 - 0.3 * (np.asarray(_GRID) - [1, 0, -1]) ** 2
+    factors = [np.linalg.cholesky(true.matrix(a) + 1e-8 * np.eye(125)) for a in range(3)]
+    sessions = []
+    for _ in range(40):
+        f = shared + np.stack([factors[a] @ rng.standard_normal(125) for a in range(3)], 1)
+        idx = rng.integers(0, 125, 40)
+        y = f[idx] + rng.normal(0, true.noise_sd, (40, 3))
+        sessions.append([(tuple(_GRID[i]), tuple(r)) for i, r in zip(idx, y, strict=True)])
+    fitted = fit_deviation(sessions)
+    assert abs(fitted.noise_sd - 1.5) < 0.15 and abs(fitted.level_sd - 0.5) < 0.2, fitted
+    assert (fitted.own_length, fitted.joint_length) == (true.own_length, true.joint_length)
+    assert fit_deviation(sessions[:1]) is None
+    prior = population_prior(sessions)
+    assert prior.deviation == fitted and BayesSelector(prior=prior).kernel == fitted
+    assert Prior.from_state(json.loads(json.dumps(prior.state()))).deviation == fitted
