@@ -126,8 +126,9 @@ def drawn(monkeypatch):
 
     figures = []
     save = plots.save_figure
-    monkeypatch.setattr(plots, "save_figure",
-                        lambda fig, path, **kw: figures.append(fig) or save(fig, path, **kw))
+    for drawing in (plots.training, plots.variants, plots.evaluation):  # where each figure is saved
+        monkeypatch.setattr(drawing, "save_figure",
+                            lambda fig, path, **kw: figures.append(fig) or save(fig, path, **kw))
     return figures
 
 
