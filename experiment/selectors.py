@@ -15,8 +15,9 @@ reach the selector.
   (the block ends on the car the model believes in, as a recommendation). Options
   (``make_selector(..., prior=, features=)``): a population ``Prior`` — the beliefs start from
   the mean rating function of earlier participants (``population_prior``) instead of "no
-  opinion" — and ``features`` — each variant's measured behaviour, over which the joint effect is
-  smooth instead of over θ.
+  opinion", and their own GP uses the deviation kernel fitted to how those participants differed
+  from it (``fit_deviation``) — and ``features`` — each variant's measured behaviour, over
+  which the joint effect is smooth instead of over θ.
 
 Everything is a deterministic function of the observations and the session seed (a Thompson draw
 uses ``numpy.random.default_rng((seed, STREAM, trial))``), so a session replayed from its stored
@@ -176,6 +177,9 @@ def _pooled_mean(count, total, kernel: Kernel, matrices) -> np.ndarray:
 
 _AMPLITUDES = ("level_sd", "own_sd", "joint_sd", "noise_sd")
 _AMPLITUDE_BOUNDS = (0.02, 3.0)
+_FIT_PARTICIPANTS = 40
+"""At most this many participants' residuals (the last ones) fit the four amplitudes: ~5,000
+ratings pin four numbers, and each one more costs time at a session's start (~0.1 s each here)."""
 
 
 def fit_deviation(sessions: Sequence[Sequence[tuple]], kernel: Kernel | None = None,
@@ -197,6 +201,7 @@ def fit_deviation(sessions: Sequence[Sequence[tuple]], kernel: Kernel | None = N
     if len(people) < 2:
         return None
     count, total = _sums(people)
+    people = people[-_FIT_PARTICIPANTS:]
     n = max(len(obs) for obs in people)
     x, mask = np.zeros((len(people), n), int), np.zeros((len(people), n), bool)
     resid = np.zeros((3, len(people), n))
