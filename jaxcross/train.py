@@ -25,6 +25,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from jaxcross.io import atomic_write
+from jaxcross.learn import cluster
 from jaxcross.learn.config import QUICK, TrainConfig, load_config, shown, use_all_cores
 
 
@@ -56,6 +57,22 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                         help="keep checkpoints/ after the run succeeds (default: removed; "
                              "they hold the replay buffers)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    group = parser.add_argument_group(
+        "several processes (jax.distributed)",
+        "Train as one of N cooperating processes (one per host, or several on one host) that "
+        "shard the model axis over all their devices; process 0 writes the run folder. "
+        "JAX_COORDINATOR_ADDRESS stands in for --coordinator.")
+    group.add_argument("--coordinator", metavar="HOST:PORT",
+                       help="the coordinator's address (process 0 serves it)")
+    group.add_argument("--num-processes", type=int, metavar="N", help="processes in the run")
+    group.add_argument("--process-id", type=int, metavar="K", help="this process, 0..N-1")
+    group.add_argument("--cluster", metavar="METHOD",
+                       help=f"detect the coordinates not given from the cluster: "
+                            f"{', '.join(cluster.CLUSTER_METHODS)} (e.g. slurm under srun)")
+    group.add_argument("--cluster-timeout", type=float, default=cluster.DEFAULT_TIMEOUT_S,
+                       metavar="SECONDS",
+                       help="give up when the cluster has not formed by then (default: "
+                            "%(default)g)")
     docs = field_docs(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
         default = f"default: {shown(f.default)}"
@@ -123,13 +140,19 @@ def main(argv: list[str] | None = None) -> int:
     use_all_cores()  # before JAX starts its backend
     args = build_parser().parse_args(argv)
     try:
-        run_dir, cfg = prepare(args)
-    except Refused as err:
+        coords = cluster.coordinates(args.coordinator, args.num_processes, args.process_id,
+                                     args.cluster, args.cluster_timeout)
+        if coords is not None:
+            if args.resume:
+                raise Refused("--resume is not supported with several processes yet")
+            cluster.join(coords)  # before any other JAX call
+        run_dir, cfg = prepare(args) if coords is None else prepare_on_process_0(args)
+    except (cluster.ClusterError, Refused) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
 
     from jaxcross.learn.pipeline import train_zoo
-    from jaxcross.learn.runner import CheckpointError, prune_checkpoints
+    from jaxcross.learn.runner import CheckpointError, is_writer, prune_checkpoints
     from jaxcross.view.plots import plot_run
 
     started = time.monotonic()
@@ -139,6 +162,9 @@ def main(argv: list[str] | None = None) -> int:
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if not is_writer():
+        print(f"process {coords.process_id}: done in {time.monotonic() - started:.0f} s")
+        return 0
     print(f"zoo written to {run_dir} in {time.monotonic() - started:.0f} s")
     if not args.keep_checkpoints:
         freed = prune_checkpoints(run_dir)
@@ -147,6 +173,30 @@ def main(argv: list[str] | None = None) -> int:
     for line in summary:
         print(line)
     return 0
+
+
+def prepare_on_process_0(args) -> tuple[Path, TrainConfig]:
+    """``prepare`` in a multi-process run: process 0 checks and writes the run folder and
+    tells the others whether the run goes ahead; they train the same configuration (their
+    own flags) and write nothing."""
+    import jax
+    import numpy as np
+    from jax.experimental import multihost_utils
+
+    run_dir, cfg, refusal = args.out, None, None
+    if jax.process_index() == 0:
+        try:
+            run_dir, cfg = prepare(args)
+        except Refused as err:
+            refusal = err
+    if not multihost_utils.broadcast_one_to_all(np.int32(refusal is None)):
+        raise refusal or Refused("process 0 refused the run (its error says why)")
+    if cfg is None:
+        try:
+            cfg = config_from_args(args)
+        except ValueError as err:
+            raise Refused(err) from None
+    return run_dir, cfg
 
 
 def prepare(args) -> tuple[Path, TrainConfig]:

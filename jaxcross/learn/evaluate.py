@@ -57,7 +57,7 @@ from jaxcross.core.types import (
 )
 from jaxcross.learn import dqn
 from jaxcross.learn.escape import can_dart, unavoidable_collisions
-from jaxcross.learn.trainer import model_mesh, shard_models
+from jaxcross.learn.trainer import gather, model_mesh, shard_models
 from jaxcross.spec import BASE_NAME, BASE_THETA, FIXED_NAME
 from jaxcross.zoo.policy import mlp_q
 
@@ -210,7 +210,10 @@ def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1
     mesh = model_mesh()
     devices = mesh.devices.size
     size = -(-models_per_batch // devices) * devices
-    spawn, steps = episode_tables(seed, episodes, horizon)
+    # The unsharded inputs go in as host arrays, which every process holds whole (a
+    # process-local device array cannot join a computation spanning several processes).
+    spawn, steps = jax.device_get(episode_tables(seed, episodes, horizon))
+    shift, scale = np.asarray(shift), np.asarray(scale)
     n = layers[0][0].shape[0]
     parts = []
     for start in range(0, n, size):
@@ -218,8 +221,8 @@ def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1
         take = functools.partial(_pad_rows, start=start, stop=stop, size=size)
         batch_layers = shard_models([(take(w), take(b)) for w, b in layers], mesh)
         batch_params = shard_models(jax.tree.map(take, params), mesh)
-        acc = jax.device_get(_evaluate_batch(batch_layers, shift, scale, batch_params, spawn,
-                                             steps, horizon, variant_reward, variants))
+        acc = gather(_evaluate_batch(batch_layers, shift, scale, batch_params, spawn, steps,
+                                     horizon, variant_reward, variants))
         parts.append(jax.tree.map(lambda x, k=stop - start: np.asarray(x[:k]), acc))
     return jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
 

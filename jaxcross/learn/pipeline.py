@@ -80,7 +80,7 @@ def _selector(cfg, params):
         return None
 
     def score(online) -> np.ndarray:
-        weights = to_zoo_layers(jax.device_get(online))
+        weights = to_zoo_layers(trainer.gather(online))
         layers = [(jax.numpy.asarray(weights[f"layer{i}.weight"]),
                    jax.numpy.asarray(weights[f"layer{i}.bias"])) for i in range(len(weights) // 2)]
         metrics = evaluate_layers(layers, jax.numpy.asarray(dqn.INPUT_SHIFT),
@@ -213,7 +213,8 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
               for i in range(len(cfg.hidden) + 1)]
     jlayers = [(jax.numpy.asarray(w), jax.numpy.asarray(b)) for w, b in layers]
     shift, scale = jax.numpy.asarray(dqn.INPUT_SHIFT), jax.numpy.asarray(dqn.INPUT_SCALE)
-    finish = runner.Stages(3 + (figures is not None), progress)  # evaluation, suite, export
+    writer = runner.is_writer()  # every process evaluates (sharded); process 0 writes
+    finish = runner.Stages(3 + (figures is not None), progress and writer)
     finish.step(f"evaluation ({cfg.eval_episodes} episodes per direction per model)")
     metrics = evaluate_layers(jlayers, shift, scale, _params(specs, cfg),
                               episodes=cfg.eval_episodes, seed=cfg.seed + 1)
@@ -234,13 +235,14 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
            "observe_motion": cfg.observe_motion,
            "params": _env_summary(cfg.preset)}
     finish.step("export")
-    zoo.save(run_dir, weights, models_meta, network=network, env=env,
-             extra={"config": dataclasses.asdict(cfg)})
-    write_json(run_dir / "evaluation.json", {
-        "pedestrian": cfg.pedestrian, "episodes_per_direction": cfg.eval_episodes,
-        "models": {m["name"]: m["evaluation"] for m in models_meta},
-        "suite_episodes_per_direction": cfg.suite_episodes, "pedestrians": suite})
-    if figures is not None:
+    if writer:
+        zoo.save(run_dir, weights, models_meta, network=network, env=env,
+                 extra={"config": dataclasses.asdict(cfg)})
+        write_json(run_dir / "evaluation.json", {
+            "pedestrian": cfg.pedestrian, "episodes_per_direction": cfg.eval_episodes,
+            "models": {m["name"]: m["evaluation"] for m in models_meta},
+            "suite_episodes_per_direction": cfg.suite_episodes, "pedestrians": suite})
+    if figures is not None and writer:
         finish.step("figures")
         figures(run_dir, models_meta, suite)
     finish.close()

@@ -40,6 +40,7 @@ from jaxcross.learn.trainer import (
     LearnerConfig,
     Learning,
     epsilon_at,
+    gather,
     learn,
     learning_reward,
     make_optimizer,
@@ -284,7 +285,7 @@ def init_groups(keys, params: EnvParams, cfg: LearnerConfig, online: dict,
 def take_stats(groups: GroupState) -> tuple[GroupState, dict[str, np.ndarray]]:
     """Per-head statistics since the last call (flattened group-major: head g·H + h), and the
     groups with the counters reset. Loss and mean Q are the group's."""
-    s = jax.device_get(groups.stats)
+    s = gather(groups.stats)
     heads = np.asarray(s.episodes).shape[1]
     episodes = np.asarray(s.episodes).reshape(-1)
     safe = np.maximum(episodes, 1)

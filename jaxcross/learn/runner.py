@@ -8,6 +8,7 @@ carry (weights, optimiser, replay buffers, env states, keys) as safetensors — 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -29,19 +30,29 @@ CHECKPOINTS = "checkpoints"  # the run folder's subfolder of phase checkpoints
 
 def _flatten(tree) -> tuple[dict[str, np.ndarray], object]:
     leaves, treedef = jax.tree_util.tree_flatten_with_path(tree)
-    flat = {}
+    names, data = [], []
     for path, leaf in leaves:
         name = jax.tree_util.keystr(path)
         if jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key):
             leaf = jax.random.key_data(leaf)
             name += "#key"
-        flat[name] = np.asarray(jax.device_get(leaf))
+        names.append(name)
+        data.append(leaf)
+    flat = {name: np.asarray(x) for name, x in zip(names, trainer.gather(data), strict=True)}
     return flat, treedef
 
 
+def is_writer() -> bool:
+    """Whether this process writes the run folder: the only one, or process 0 of several."""
+    return jax.process_index() == 0
+
+
 def save_checkpoint(path: Path, tree, meta: dict) -> None:
-    """Write ``tree`` atomically: a temp file in the same folder, fsync, then rename."""
+    """Write ``tree`` atomically: a temp file in the same folder, fsync, then rename. With
+    several processes every one gathers (a collective) and process 0 writes."""
     flat, _ = _flatten(tree)
+    if not is_writer():
+        return
     tmp = path.with_name(path.name + ".tmp")
     save_file(flat, str(tmp), metadata={"meta": json.dumps(meta)})
     with open(tmp, "rb") as f:
@@ -115,7 +126,9 @@ def run_phase(
     chunks = max(1, cfg.iterations // cfg.chunk_iterations)
     select_every = max(1, chunks // max(1, selections))
     ckpt = run_dir / CHECKPOINTS / f"{name}.safetensors"
-    ckpt.parent.mkdir(parents=True, exist_ok=True)
+    writer = is_writer()
+    if writer:
+        ckpt.parent.mkdir(parents=True, exist_ok=True)
     metrics_path = run_dir / "metrics.jsonl"
     start = 0
     nets = jax.device_get(learner.nets(models))
@@ -136,18 +149,22 @@ def run_phase(
     chunk_fn = learner.make_chunk(cfg, mesh)
     steps_per_chunk = cfg.chunk_iterations * cfg.envs_per_model
     last_save = time.monotonic()
-    bar = tqdm(total=chunks, initial=start, desc=name, unit="chunk", disable=not progress,
-               dynamic_ncols=True)
-    with open(metrics_path, "a") as log:
+    bar = tqdm(total=chunks, initial=start, desc=name, unit="chunk",
+               disable=not (progress and writer), dynamic_ncols=True)
+    with open(metrics_path, "a") if writer else contextlib.nullcontext() as log:
         for c in range(start, chunks):
             models = chunk_fn(models, params)
             models, report = learner.take_stats(models)
-            for i, model in enumerate(model_names):
-                row = {"phase": name, "model": model, "chunk": c + 1,
-                       "env_steps": (c + 1) * steps_per_chunk}
-                row.update({k: _json_number(v[i]) for k, v in report.items()})
-                log.write(json.dumps(row) + "\n")
-            log.flush()
+            if log is not None:
+                for i, model in enumerate(model_names):
+                    row = {"phase": name, "model": model, "chunk": c + 1,
+                           "env_steps": (c + 1) * steps_per_chunk}
+                    row.update({k: _json_number(v[i]) for k, v in report.items()})
+                    log.write(json.dumps(row) + "\n")
+                log.flush()
+            elif progress:
+                print(f"process {jax.process_index()}: {name} chunk {c + 1}/{chunks}",
+                      flush=True)
             bar.set_postfix(_live_metrics(report, len(model_names)))
             bar.update(1)
             if select is not None and ((c + 1) % select_every == 0 or c + 1 == chunks):
@@ -155,12 +172,13 @@ def run_phase(
             carry["models"] = models
             if on_chunk is not None:
                 on_chunk(c + 1)
-            if time.monotonic() - last_save >= checkpoint_every_s or c + 1 == chunks:
-                os.fsync(log.fileno())
+            if _agreed(time.monotonic() - last_save >= checkpoint_every_s or c + 1 == chunks):
+                if log is not None:
+                    os.fsync(log.fileno())
                 save_checkpoint(ckpt, carry, {"phase": name, "chunk": c + 1})
                 last_save = time.monotonic()
     bar.close()
-    kept = carry["best_online"] if select is not None else learner.nets(models)
+    kept = carry["best_online"] if select is not None else trainer.gather(learner.nets(models))
     return models, kept
 
 
@@ -171,8 +189,18 @@ def _keep_best(carry: dict, online, select) -> dict:
     better = score > old_score
     pick = lambda new, old: np.where(  # noqa: E731
         better.reshape(-1, *([1] * (np.ndim(new) - 1))), np.asarray(new), np.asarray(old))
-    best = jax.tree.map(pick, jax.device_get(online), carry["best_online"])
+    best = jax.tree.map(pick, trainer.gather(online), carry["best_online"])
     return {**carry, "best_online": best, "best_score": np.maximum(score, old_score)}
+
+
+def _agreed(due: bool) -> bool:
+    """Process 0's answer on every process (a checkpoint is a collective, so all must take
+    the same branch although their clocks differ); the answer itself with one process."""
+    if jax.process_count() == 1:
+        return due
+    from jax.experimental import multihost_utils
+
+    return bool(multihost_utils.broadcast_one_to_all(np.int32(due)))
 
 
 def _live_metrics(report: dict, n: int) -> dict[str, str]:

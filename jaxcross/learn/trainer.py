@@ -286,9 +286,33 @@ def model_mesh(devices: int | None = None) -> Mesh:
 
 
 def shard_models(tree, mesh: Mesh):
-    """Place every leaf's leading (model) axis across the mesh's devices."""
+    """Place every leaf's leading (model) axis across the mesh's devices. Each process
+    places only the shards of its own devices (``jax.make_array_from_callback``), so with
+    several processes (``jaxcross.learn.cluster``) the mesh may span all of them."""
     sharding = NamedSharding(mesh, PartitionSpec("model"))
-    return jax.device_put(tree, sharding)
+
+    def place(x):
+        if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
+            return jax.random.wrap_key_data(place(jax.random.key_data(x)))
+        return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
+    return jax.tree.map(place, tree)
+
+
+def gather(tree):
+    """Host (numpy) copies of every leaf, the whole model axis on every process: sharded
+    arrays spanning several processes are all-gathered (a collective: every process calls
+    this at the same point), the rest copied as ``jax.device_get`` does."""
+    if jax.process_count() == 1:
+        return jax.device_get(tree)
+    from jax.experimental import multihost_utils
+
+    def one(x):
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+        return jax.device_get(x)
+
+    return jax.tree.map(one, tree)
 
 
 def make_chunk(cfg: LearnerConfig, mesh: Mesh):
@@ -318,7 +342,7 @@ def init_models(keys: jax.Array, params: EnvParams, cfg: LearnerConfig, online=N
 
 def take_stats(models: ModelState) -> tuple[ModelState, dict[str, np.ndarray]]:
     """Per-model statistics since the last call, and the models with the counters reset."""
-    s = jax.device_get(models.stats)
+    s = gather(models.stats)
     episodes = np.asarray(s.episodes)
     updates = np.maximum(np.asarray(s.updates), 1)
     safe = np.maximum(episodes, 1)
