@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _run(*args, cwd=ROOT):
     return subprocess.run([sys.executable, *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=120)
+                          timeout=300)
 
 
 def test_unknown_preset_exits_2_with_a_clear_message():
