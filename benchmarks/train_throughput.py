@@ -10,7 +10,11 @@ matmul of the network's shapes (``[models, batch, width] @ [models, width, width
 in the same run; peak RSS; the phases' estimated training time (without selections and
 evaluation).
 
-    python benchmarks/train_throughput.py [--chunks 4]
+    python benchmarks/train_throughput.py [--chunks 4] [--seeds-per-variant 1]
+
+``--seeds-per-variant N`` trains 125·N variant heads in phase 2 (more heads per group on the
+same devices): the slope of phase 2's chunk time in heads per group, which the multi-host
+scaling table in the README extrapolates from.
 """
 
 from __future__ import annotations
@@ -145,8 +149,10 @@ def update_flops(lc: trainer.LearnerConfig, models, n: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--chunks", type=int, default=4, help="timed chunks per phase")
+    parser.add_argument("--seeds-per-variant", type=int, default=1,
+                        help="phase 2's variant heads are 125 times this")
     args = parser.parse_args()
-    cfg = TrainConfig()
+    cfg = TrainConfig(seeds_per_variant=args.seeds_per_variant)
     out = {"devices": len(jax.devices()), "platform": jax.devices()[0].platform}
     out["base"] = base_throughput(cfg, args.chunks)
     out["finetune"] = finetune_throughput(cfg, args.chunks)

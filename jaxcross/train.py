@@ -143,13 +143,14 @@ def main(argv: list[str] | None = None) -> int:
         coords = cluster.coordinates(args.coordinator, args.num_processes, args.process_id,
                                      args.cluster, args.cluster_timeout)
         if coords is not None:
-            if args.resume:
-                raise Refused("--resume is not supported with several processes yet")
             cluster.join(coords)  # before any other JAX call
         run_dir, cfg = prepare(args) if coords is None else prepare_on_process_0(args)
     except (cluster.ClusterError, Refused) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+
+    import jax
+    from jax.errors import JaxRuntimeError
 
     from jaxcross.learn.pipeline import train_zoo
     from jaxcross.learn.runner import CheckpointError, is_writer, prune_checkpoints
@@ -162,6 +163,10 @@ def main(argv: list[str] | None = None) -> int:
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except JaxRuntimeError as err:
+        if coords is None:
+            raise
+        cluster.exit_lost_peer(err, jax.process_index(), run_dir)
     if not is_writer():
         print(f"process {coords.process_id}: done in {time.monotonic() - started:.0f} s")
         return 0
@@ -176,27 +181,32 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def prepare_on_process_0(args) -> tuple[Path, TrainConfig]:
-    """``prepare`` in a multi-process run: process 0 checks and writes the run folder and
-    tells the others whether the run goes ahead; they train the same configuration (their
-    own flags) and write nothing."""
+    """``prepare`` in a multi-process run: process 0 checks and writes the run folder (or
+    reads the saved configuration, with --resume) and sends every process its folder and
+    configuration, so all train the same run whatever their other flags; a refusal on process
+    0 stops them all. The folder must be on a filesystem they share: each process writes its
+    own shards of the checkpoints there, and process 0 everything else."""
     import jax
     import numpy as np
     from jax.experimental import multihost_utils
 
-    run_dir, cfg, refusal = args.out, None, None
+    message, refusal = b"", None
     if jax.process_index() == 0:
         try:
             run_dir, cfg = prepare(args)
+            message = json.dumps({"run_dir": str(run_dir.absolute()),
+                                  "config": dataclasses.asdict(cfg)}).encode()
         except Refused as err:
             refusal = err
-    if not multihost_utils.broadcast_one_to_all(np.int32(refusal is None)):
+    size = int(multihost_utils.broadcast_one_to_all(np.int32(len(message))))
+    if size == 0:
         raise refusal or Refused("process 0 refused the run (its error says why)")
-    if cfg is None:
-        try:
-            cfg = config_from_args(args)
-        except ValueError as err:
-            raise Refused(err) from None
-    return run_dir, cfg
+    padded = np.frombuffer(message.ljust(size, b" "), np.uint8)
+    received = json.loads(bytes(multihost_utils.broadcast_one_to_all(padded)))
+    if jax.process_index() == 0:
+        return run_dir, cfg
+    config = received["config"]
+    return Path(received["run_dir"]), TrainConfig(**{**config, "hidden": tuple(config["hidden"])})
 
 
 def prepare(args) -> tuple[Path, TrainConfig]:

@@ -81,34 +81,71 @@ def test_a_cluster_that_does_not_form_fails_in_bounded_time(tmp_path, process_id
 
 SMALL = ["--quick", "--seed", "0", "--base-iterations", "250", "--finetune-iterations", "250",
          "--chunk-iterations", "125", "--select-episodes", "2", "--eval-episodes", "2",
-         "--suite-episodes", "0", "--no-progress"]
+         "--suite-episodes", "0", "--checkpoint-every-s", "0", "--no-progress"]
 """Two chunks per phase, selection after each, evaluation and export: a real two-phase run."""
 
 
-def test_two_processes_train_the_single_process_zoo(tmp_path):
+def _two_processes(run_dir: Path, *extra) -> tuple[subprocess.Popen, subprocess.Popen]:
+    """Both processes started with the same command (the run folder included) but their id;
+    process 1 shows its one line per chunk."""
+    coords = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2"]
+    return (_train([*SMALL, "--out", run_dir, *coords, "--process-id", 0, *extra], devices=1),
+            _train([*SMALL[:-1], "--out", run_dir, *coords, "--process-id", 1, *extra],
+                   devices=1))
+
+
+def _finished(procs) -> list[str]:
+    outs = []
+    for proc in reversed(procs):
+        out, err = proc.communicate(timeout=900)
+        assert proc.returncode == 0, err[-2000:]
+        outs.insert(0, out)
+    return outs
+
+
+@pytest.fixture(scope="module")
+def single(tmp_path_factory) -> Path:
+    """The reference: one process with two devices, the mesh the two processes form."""
+    run_dir = tmp_path_factory.mktemp("single") / "run"
+    _finished([_train([*SMALL, "--out", run_dir], devices=2)])
+    return run_dir
+
+
+def _assert_same_zoo(run_dir: Path, reference: Path) -> None:
+    """Bit for bit: the same per-device programs on the same shards, so nothing is reduced in
+    another order (only the statistics and selection scores are all-gathered, and a gather
+    moves values without arithmetic)."""
+    got = load_file(str(run_dir / "zoo.safetensors"))
+    want = load_file(str(reference / "zoo.safetensors"))
+    assert got.keys() == want.keys()
+    for name in want:
+        np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+    for name in ("manifest.json", "evaluation.json", "metrics.jsonl", "config.json"):
+        assert (run_dir / name).read_text() == (reference / name).read_text(), name
+
+
+def test_two_processes_train_the_single_process_zoo(tmp_path, single):
     """Two processes of one device each form the same two-device mesh as one process with two
     devices: the same padding, the same phase-2 groups, the same per-device programs."""
-    port = _free_port()
-    coords = ["--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]
-    first = _train([*SMALL, "--out", tmp_path / "multi", *coords, "--process-id", 0],
-                   devices=1)
-    second = _train([*SMALL[:-1], "--out", tmp_path / "ignored", *coords, "--process-id", 1],
-                    devices=1)
-    out1, err1 = second.communicate(timeout=900)
-    out0, err0 = first.communicate(timeout=900)
-    assert first.returncode == 0, err0[-2000:]
-    assert second.returncode == 0, err1[-2000:]
+    _, out1 = _finished(_two_processes(tmp_path / "multi"))
     assert "process 1: base chunk 1/2" in out1 and "process 1: finetune chunk 2/2" in out1
-    assert not (tmp_path / "ignored").exists()  # process 1 writes nothing
+    _assert_same_zoo(tmp_path / "multi", single)
 
-    single = _train([*SMALL, "--out", tmp_path / "single"], devices=2)
-    _, err = single.communicate(timeout=900)
-    assert single.returncode == 0, err[-2000:]
 
-    multi = load_file(str(tmp_path / "multi" / "zoo.safetensors"))
-    one = load_file(str(tmp_path / "single" / "zoo.safetensors"))
-    assert multi.keys() == one.keys()
-    for name in one:
-        np.testing.assert_array_equal(multi[name], one[name], err_msg=name)
-    for name in ("manifest.json", "evaluation.json", "metrics.jsonl", "config.json"):
-        assert (tmp_path / "multi" / name).read_text() == (tmp_path / "single" / name).read_text()
+def test_a_killed_process_and_a_resume_of_both_finish_the_same_zoo(tmp_path, single):
+    """Process 1 is killed after phase 2's first chunk (a checkpoint every chunk); process 0
+    then stops with one line instead of waiting for its peer for ever; both restarted with
+    --resume finish the zoo of the uninterrupted run."""
+    run_dir = tmp_path / "run"
+    first, second = _two_processes(run_dir, "--checkpoint-every-s", 0)
+    for line in second.stdout:
+        if "finetune chunk 1/2" in line:
+            second.kill()
+            break
+    second.wait(timeout=60)
+    _, err = first.communicate(timeout=cluster.PEER_LOST_S + 120)
+    assert first.returncode == cluster.LOST_PEER_STATUS, err[-2000:]
+    assert err.count("\n") == 1 and "lost a peer process" in err and "--resume" in err, err
+    assert (run_dir / "checkpoints" / "finetune").is_dir()
+    _finished(_two_processes(run_dir, "--resume"))
+    _assert_same_zoo(run_dir, single)

@@ -134,7 +134,7 @@ def test_resume_after_a_kill_before_the_first_checkpoint_logs_every_row_once(tmp
     chunks = CFG.iterations // CFG.chunk_iterations
     with pytest.raises(KeyboardInterrupt):
         _phase(tmp_path, resume=False, stop_after=3)
-    assert not (tmp_path / "checkpoints" / "base.safetensors").exists()
+    assert runner.PhaseCheckpoints(tmp_path / "checkpoints" / "base").latest() is None
     assert len(_metric_keys(tmp_path)) == 3 * len(NAMES)
     trained, _ = _phase(tmp_path, resume=True)
     np.testing.assert_array_equal(np.asarray(trained["online"]["w"]), chunks)  # from scratch
@@ -232,40 +232,55 @@ def test_an_edited_or_cut_config_json_is_refused_on_resume(tmp_path, cli, edit, 
     assert _snapshot(run) == before
 
 
+def _saved_checkpoint(folder: Path):
+    tree = {"w": jnp.arange(12.0).reshape(3, 4), "key": jax.random.split(jax.random.key(0), 3),
+            "best": np.full(3, -np.inf, np.float32)}
+    ckpt = runner.PhaseCheckpoints(folder)
+    ckpt.save(1, tree)
+    return ckpt, tree
+
+
+def test_a_checkpoint_restores_what_was_saved(tmp_path):
+    ckpt, tree = _saved_checkpoint(tmp_path / "base")
+    assert runner.PhaseCheckpoints(tmp_path / "base").latest() == 1
+    loaded = ckpt.restore(1, tree)
+    np.testing.assert_array_equal(loaded["w"], tree["w"])
+    np.testing.assert_array_equal(jax.random.key_data(loaded["key"]),
+                                  jax.random.key_data(tree["key"]))
+    assert isinstance(loaded["best"], np.ndarray) and np.all(loaded["best"] == -np.inf)
+
+
 def test_a_cut_or_foreign_checkpoint_is_refused_in_one_line(tmp_path):
-    tree = {"w": jnp.zeros((3, 4)), "key": jax.random.split(jax.random.key(0), 3)}
-    good = tmp_path / "good.safetensors"
-    runner.save_checkpoint(good, tree, {"phase": "base", "chunk": 1})
-    loaded, meta = runner.load_checkpoint(good, tree)
-    assert meta == {"phase": "base", "chunk": 1}
-    data = good.read_bytes()
-    cut = tmp_path / "cut.safetensors"
-    cut.write_bytes(data[: len(data) // 2])
-    garbage = tmp_path / "garbage.safetensors"
-    garbage.write_bytes(b"not a checkpoint" * 8)
-    for path in (cut, garbage):
-        with pytest.raises(runner.CheckpointError, match="unreadable"):
-            runner.load_checkpoint(path, tree)
-    other = {"w": jnp.zeros((3, 5)), "key": tree["key"]}
+    ckpt, tree = _saved_checkpoint(tmp_path / "base")
+    other = {**tree, "w": jnp.zeros((3, 5))}
     with pytest.raises(runner.CheckpointError, match=r"float32\[3, 4\] for \['w'\], expected "
                                                      r"float32\[3, 5\]"):
-        runner.load_checkpoint(good, other)
+        ckpt.restore(1, other)
     with pytest.raises(runner.CheckpointError, match="nothing for"):
-        runner.load_checkpoint(good, {**tree, "extra": jnp.zeros(2)})
+        ckpt.restore(1, {**tree, "extra": jnp.zeros(2)})
+    for data in (tmp_path / "base" / "1").rglob("*"):  # every array file cut short
+        if data.is_file() and data.parent.name == "d":
+            data.write_bytes(data.read_bytes()[:5])
+    with pytest.raises(runner.CheckpointError, match="unreadable"):
+        ckpt.restore(1, tree)
+    (tmp_path / "base" / "1" / "default" / "_METADATA").write_text("not a checkpoint")
+    with pytest.raises(runner.CheckpointError, match="unreadable"):
+        runner.PhaseCheckpoints(tmp_path / "base").restore(1, tree)
 
 
 def test_a_checkpoint_error_during_the_run_is_one_line_from_train_py(tmp_path, cli,
                                                                     monkeypatch):
     from jaxcross.learn import pipeline
 
-    cut = tmp_path / "cut.safetensors"
-    cut.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{")
+    folder = tmp_path / "ckpt" / "base"
+    ckpt, tree = _saved_checkpoint(folder)
+    (folder / "1" / "default" / "_METADATA").write_text("{")
 
     def resume_from_a_cut_checkpoint(cfg, run_dir, **kwargs):
-        runner.load_checkpoint(cut, {"w": jnp.zeros(2)})
+        ckpt.restore(1, tree)
 
     monkeypatch.setattr(pipeline, "train_zoo", resume_from_a_cut_checkpoint)
-    _refused(cli("--quick", "--out", tmp_path / "run", "--no-progress"), str(cut),
+    _refused(cli("--quick", "--out", tmp_path / "run", "--no-progress"), str(folder),
              "unreadable")
 
 
@@ -273,9 +288,10 @@ def test_a_checkpoint_error_during_the_run_is_one_line_from_train_py(tmp_path, c
 
 def _fake_train_zoo(cfg, run_dir, *, resume=False, progress=True, figures=None):
     """What train_zoo leaves behind, without training: two phase checkpoints and the zoo."""
-    (run_dir / "checkpoints").mkdir(exist_ok=True)
     for phase in ("base", "finetune"):
-        (run_dir / "checkpoints" / f"{phase}.safetensors").write_bytes(b"x" * 2**20)
+        step = run_dir / "checkpoints" / phase / "1"
+        step.mkdir(parents=True)
+        (step / "shard").write_bytes(b"x" * 2**20)
     (run_dir / "manifest.json").write_text("{}")
     return ["summary line"]
 

@@ -23,6 +23,7 @@ import dataclasses
 import os
 import sys
 import threading
+from typing import NoReturn
 
 CLUSTER_METHODS = ("auto", "slurm", "ompi", "mpi4py", "k8s", "gcetpu", "gketpu")
 """``--cluster`` values: "auto" tries every detector JAX has; the others name one of them."""
@@ -30,6 +31,12 @@ DEFAULT_TIMEOUT_S = 60.0
 """How long a process waits for the whole cluster to form."""
 JAX_GRACE_S = 30
 """JAX's own deadline is this much later than ours, so ours always fires first."""
+PEER_LOST_S = 100
+"""JAX's heartbeat timeout: a process silent this long counts as dead. A collective with a
+dead peer usually fails at once (gloo sees the socket close), so this bounds only the rare
+stretch with no collective."""
+LOST_PEER_STATUS = 3
+"""Exit status of a process whose cluster lost a member (2 is a refusal before any work)."""
 
 
 class ClusterError(ValueError):
@@ -109,7 +116,8 @@ def join(coords: Coordinates) -> None:
                 coordinator_address=coords.coordinator, num_processes=coords.num_processes,
                 process_id=coords.process_id,
                 cluster_detection_method=None if coords.method in (None, "auto") else coords.method,
-                initialization_timeout=int(coords.timeout_s) + JAX_GRACE_S)
+                initialization_timeout=int(coords.timeout_s) + JAX_GRACE_S,
+                heartbeat_timeout_seconds=PEER_LOST_S)
         except BaseException as err:  # noqa: BLE001 — reported as the one line below
             failure.append(err)
 
@@ -126,6 +134,18 @@ def join(coords: Coordinates) -> None:
     if failure:
         reason = (str(failure[0]).strip().splitlines() or [type(failure[0]).__name__])[0]
         raise ClusterError(f"cannot join the cluster ({where}): {reason}")
+
+
+def exit_lost_peer(err: BaseException, process_id: int, run_dir) -> NoReturn:
+    """End this process after a collective failed in a multi-process run (a peer died or was
+    killed): one line, then ``os._exit`` — the normal exit would wait in JAX's shutdown
+    barrier for the dead peer and then abort with a C++ stack trace."""
+    reason = (str(err).strip().splitlines() or [type(err).__name__])[0]
+    print(f"error: process {process_id} lost a peer process ({reason}); the checkpoints in "
+          f"{run_dir} are whole: restart every process with --resume --out {run_dir}",
+          file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    os._exit(LOST_PEER_STATUS)
 
 
 def describe(coords: Coordinates) -> str:

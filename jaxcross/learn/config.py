@@ -156,10 +156,10 @@ class TrainConfig:
     """ε of phase 2, decaying to epsilon_end over its first 20% (the original kept 0.05)."""
     reward_scale: float = 0.01
     """Rewards are multiplied by this for learning (the optimal policy is unchanged)."""
-    select_episodes: int = 96
+    select_episodes: int = 192
     """Held-out greedy episodes per direction used to keep each model's best weights during
     training (0 keeps the final weights)."""
-    selections: int = 12
+    selections: int = 6
     """Best-weights selections per phase, evenly spaced, the last at the end."""
     eval_episodes: int = 1000
     """Greedy evaluation episodes per direction per model, against the training pedestrian."""

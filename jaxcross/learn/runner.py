@@ -2,8 +2,9 @@
 
 This is the I/O side of the trainer (``jaxcross.learn.trainer`` stays pure): it drives the jitted
 chunk function, writes one JSON line of metrics per model per chunk, and checkpoints the whole
-carry (weights, optimiser, replay buffers, env states, keys) as safetensors — never pickle — so
-``--resume`` continues a killed run to the same result as an uninterrupted one.
+carry (weights, optimiser, replay buffers, env states, keys) with orbax-checkpoint — arrays in
+tensorstore files, never pickle; each process writes its own shards — so ``--resume`` continues
+a killed run, on one process or several, to the same result as an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
+import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -18,8 +21,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from safetensors import SafetensorError, safe_open
-from safetensors.numpy import load_file, save_file
+import orbax.checkpoint as ocp
 from tqdm import tqdm
 
 from jaxcross.io import atomic_write
@@ -28,68 +30,87 @@ from jaxcross.learn import trainer
 CHECKPOINTS = "checkpoints"  # the run folder's subfolder of phase checkpoints
 
 
-def _flatten(tree) -> tuple[dict[str, np.ndarray], object]:
-    leaves, treedef = jax.tree_util.tree_flatten_with_path(tree)
-    names, data = [], []
-    for path, leaf in leaves:
-        name = jax.tree_util.keystr(path)
-        if jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key):
-            leaf = jax.random.key_data(leaf)
-            name += "#key"
-        names.append(name)
-        data.append(leaf)
-    flat = {name: np.asarray(x) for name, x in zip(names, trainer.gather(data), strict=True)}
-    return flat, treedef
-
-
 def is_writer() -> bool:
     """Whether this process writes the run folder: the only one, or process 0 of several."""
     return jax.process_index() == 0
 
 
-def save_checkpoint(path: Path, tree, meta: dict) -> None:
-    """Write ``tree`` atomically: a temp file in the same folder, fsync, then rename. With
-    several processes every one gathers (a collective) and process 0 writes."""
-    flat, _ = _flatten(tree)
-    if not is_writer():
-        return
-    tmp = path.with_name(path.name + ".tmp")
-    save_file(flat, str(tmp), metadata={"meta": json.dumps(meta)})
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 class CheckpointError(ValueError):
     """A checkpoint this run cannot continue from: unreadable, cut short, edited, or written
-    by another configuration. The message is one line and names the file."""
+    by another configuration. The message is one line and names the folder."""
 
 
-def load_checkpoint(path: Path, like) -> tuple[object, dict]:
-    """Read a checkpoint into the structure of ``like`` (names, shapes and dtypes must match);
-    CheckpointError otherwise."""
-    redo = "delete it to redo that phase, or train into another --out"
-    try:
-        with safe_open(str(path), "np") as f:
-            meta = json.loads((f.metadata() or {})["meta"])
-        flat = load_file(str(path))
-    except (OSError, SafetensorError, KeyError, ValueError) as err:
-        raise CheckpointError(f"checkpoint {path} is unreadable ({err}); {redo}") from None
-    leaves, treedef = jax.tree_util.tree_flatten_with_path(like)
-    out = []
-    for p, leaf in leaves:
-        name = jax.tree_util.keystr(p)
-        is_key = jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key)
-        stored = flat.get(name + "#key" if is_key else name)
-        want = jax.random.key_data(leaf) if is_key else leaf
-        if stored is None or stored.shape != want.shape or stored.dtype != want.dtype:
-            found = "nothing" if stored is None else f"{stored.dtype}{list(stored.shape)}"
-            raise CheckpointError(f"checkpoint {path} holds {found} for {name}, expected "
-                                  f"{want.dtype}{list(want.shape)}: written by another "
-                                  f"configuration or edited; {redo}")
-        value = jnp.asarray(stored)
-        out.append(jax.random.wrap_key_data(value) if is_key else value)
-    return jax.tree_util.tree_unflatten(treedef, out), meta
+def _is_key(x) -> bool:
+    return jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def _named_leaves(tree) -> tuple[dict[str, tuple[str, object]], object]:
+    """``{storage name: (readable name, leaf)}`` and the tree's structure. PRNG keys are stored
+    as their raw uint32 data; storage names keep to letters, digits and ``_``."""
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(tree)
+    named = {}
+    for path, leaf in leaves:
+        name = jax.tree_util.keystr(path)
+        stored = re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_") + ("_key" if _is_key(leaf) else "")
+        named[stored] = (name, jax.random.key_data(leaf) if _is_key(leaf) else leaf)
+    if len(named) != len(leaves):
+        raise ValueError("two leaves of the checkpointed tree share a storage name")
+    return named, treedef
+
+
+class PhaseCheckpoints:
+    """One phase's checkpoints in ``folder`` (orbax-checkpoint): a step per chunk, the latest
+    kept. Every process writes its own shards of the sharded model axis; orbax writes into a
+    temporary folder and renames it once every process is done, so a kill mid-write leaves the
+    previous checkpoint whole. With several processes ``folder`` must be on a filesystem they
+    all share, and every method is a collective: all processes call it at the same point."""
+
+    def __init__(self, folder: Path):
+        options = ocp.CheckpointManagerOptions(max_to_keep=1, create=True,
+                                               cleanup_tmp_directories=True,
+                                               enable_async_checkpointing=False)
+        self.folder = folder
+        self._manager = ocp.CheckpointManager(folder.absolute(), options=options,
+                                              item_handlers=ocp.StandardCheckpointHandler())
+
+    def latest(self) -> int | None:
+        """The chunk of the newest complete checkpoint, None when there is none."""
+        return self._manager.latest_step()
+
+    def save(self, chunk: int, tree) -> None:
+        named, _ = _named_leaves(tree)
+        self._manager.save(chunk, args=ocp.args.StandardSave(
+            {k: leaf for k, (_, leaf) in named.items()}))
+
+    def restore(self, chunk: int, like):
+        """The checkpoint of ``chunk`` in the structure, shapes, dtypes and shardings of
+        ``like``; CheckpointError when they differ or the files are damaged."""
+        redo = "delete it to redo that phase, or train into another --out"
+        named, treedef = _named_leaves(like)
+        try:
+            stored = dict(self._manager.item_metadata(chunk).tree)
+        except Exception as err:  # orbax and tensorstore raise many kinds for a damaged folder
+            raise CheckpointError(f"checkpoint {self.folder} is unreadable "
+                                  f"({type(err).__name__}); {redo}") from None
+        for key, (name, want) in named.items():
+            got = stored.get(key)
+            if got is None or tuple(got.shape) != want.shape or got.dtype != want.dtype:
+                found = "nothing" if got is None else f"{got.dtype}{list(got.shape)}"
+                raise CheckpointError(f"checkpoint {self.folder} holds {found} for {name}, "
+                                      f"expected {want.dtype}{list(want.shape)}: written by "
+                                      f"another configuration or edited; {redo}")
+        target = {k: ocp.utils.to_shape_dtype_struct(leaf) for k, (_, leaf) in named.items()}
+        try:
+            flat = self._manager.restore(chunk, args=ocp.args.StandardRestore(target))
+        except Exception as err:  # a shard file cut or edited after its metadata was written
+            raise CheckpointError(f"checkpoint {self.folder} is unreadable "
+                                  f"({type(err).__name__}); {redo}") from None
+        leaves = [jax.random.wrap_key_data(flat[k]) if _is_key(leaf) else flat[k]
+                  for k, leaf in zip(named, jax.tree.leaves(like), strict=True)]
+        return jax.tree_util.tree_unflatten(treedef, leaves)
+
+    def close(self) -> None:
+        self._manager.close()
 
 
 def run_phase(
@@ -111,9 +132,10 @@ def run_phase(
     """Train stacked ``models`` for ``cfg.iterations``; returns the trained models and, per
     model, the weights to keep.
 
-    Metrics rows go to ``run_dir/metrics.jsonl``; the checkpoint to
-    ``run_dir/checkpoints/{name}.safetensors``. With ``resume`` the phase restarts from its
-    checkpoint (and rows written after it are dropped, so the log has no duplicates).
+    Metrics rows go to ``run_dir/metrics.jsonl``; the checkpoints to
+    ``run_dir/checkpoints/{name}/`` (``PhaseCheckpoints``). With ``resume`` the phase restarts
+    from its latest checkpoint (and rows written after it are dropped, so the log has no
+    duplicates).
 
     With ``select`` (stacked online weights → one score per model, higher is better), the
     weights are scored ``selections`` times, evenly spaced (the last at the end), and each model
@@ -125,26 +147,23 @@ def run_phase(
     mesh = trainer.model_mesh()
     chunks = max(1, cfg.iterations // cfg.chunk_iterations)
     select_every = max(1, chunks // max(1, selections))
-    ckpt = run_dir / CHECKPOINTS / f"{name}.safetensors"
     writer = is_writer()
-    if writer:
-        ckpt.parent.mkdir(parents=True, exist_ok=True)
     metrics_path = run_dir / "metrics.jsonl"
     start = 0
-    nets = jax.device_get(learner.nets(models))
+    nets = trainer.gather(learner.nets(models))
     count = jax.tree.leaves(nets)[0].shape[0]
-    carry = {"models": models, "best_online": nets,
+    carry = {"models": trainer.shard_models(models, mesh), "best_online": nets,
              "best_score": np.full(count, -np.inf, np.float32)}
-    if resume and ckpt.exists():
-        carry, meta = load_checkpoint(ckpt, carry)
-        start = meta.get("chunk") if meta.get("phase") == name else None
-        if not (isinstance(start, int) and 0 < start <= chunks):
-            raise CheckpointError(f"checkpoint {ckpt} says {meta}, not a chunk 1..{chunks} of "
-                                  f"phase {name!r}: edited or from another configuration")
-    if resume:  # with or without a checkpoint: rows a killed run logged after it go
+    ckpt = PhaseCheckpoints(run_dir / CHECKPOINTS / name)
+    if resume and ckpt.latest() is not None:
+        start = ckpt.latest()
+        if not 0 < start <= chunks:
+            raise CheckpointError(f"checkpoint {ckpt.folder} is of chunk {start}, not of "
+                                  f"1..{chunks}: edited or from another configuration")
+        carry = ckpt.restore(start, carry)
+    if resume and writer:  # with or without a checkpoint: rows a killed run logged after it go
         _truncate_metrics(metrics_path, name, start)
     models = carry["models"]
-    models = trainer.shard_models(models, mesh)
     params = trainer.shard_models(params, mesh)
     chunk_fn = learner.make_chunk(cfg, mesh)
     steps_per_chunk = cfg.chunk_iterations * cfg.envs_per_model
@@ -175,9 +194,10 @@ def run_phase(
             if _agreed(time.monotonic() - last_save >= checkpoint_every_s or c + 1 == chunks):
                 if log is not None:
                     os.fsync(log.fileno())
-                save_checkpoint(ckpt, carry, {"phase": name, "chunk": c + 1})
+                ckpt.save(c + 1, carry)
                 last_save = time.monotonic()
     bar.close()
+    ckpt.close()
     kept = carry["best_online"] if select is not None else trainer.gather(learner.nets(models))
     return models, kept
 
@@ -235,18 +255,18 @@ def _truncate_metrics(path: Path, phase: str, chunk: int) -> None:
 
 
 def checkpoint_files(run_dir: Path) -> list[Path]:
-    """The phase checkpoints of a run folder (and temp files a kill left mid-write)."""
+    """The phase checkpoint folders of a run folder."""
     folder = run_dir / CHECKPOINTS
-    return sorted(folder.glob("*.safetensors")) + sorted(folder.glob("*.safetensors.tmp"))
+    return sorted(p for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []
 
 
 def prune_checkpoints(run_dir: Path) -> int:
     """Delete a finished run's checkpoints (they hold every replay buffer and are only needed
     to resume); returns the bytes freed. The folder goes too once it is empty."""
     freed = 0
-    for path in checkpoint_files(run_dir):
-        freed += path.stat().st_size
-        path.unlink()
+    for phase in checkpoint_files(run_dir):
+        freed += sum(f.stat().st_size for f in phase.rglob("*") if f.is_file())
+        shutil.rmtree(phase)
     folder = run_dir / CHECKPOINTS
     if folder.is_dir() and not any(folder.iterdir()):
         folder.rmdir()
