@@ -126,8 +126,9 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
     group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
     drive = drive_logits(specs, len(head_specs), cfg.finetune_fixed_share, groups)
-    models = relabel.init_groups(_keys(cfg.seed, 2, group_specs), params, ft_cfg, start,
-                                 jax.numpy.asarray(drive))
+    init = lambda *rows: relabel.init_groups(*rows[:2], ft_cfg, *rows[2:])  # noqa: E731
+    models = trainer.build_sharded(init, (_keys(cfg.seed, 2, group_specs), params, start,
+                                          drive), trainer.model_mesh())
     return models, params, flat
 
 
@@ -181,7 +182,8 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     base_cfg = cfg.base
     specs = _padded(base_specs)
     params = _params(specs, cfg)
-    models = trainer.init_models(_keys(cfg.seed, 1, specs), params, base_cfg)
+    models = trainer.build_sharded(lambda k, p: trainer.init_models(k, p, base_cfg),
+                                   (_keys(cfg.seed, 1, specs), params), trainer.model_mesh())
     _, kept = runner.run_phase("base", models, params, base_cfg,
                                model_names=[s.name for s in base_specs],
                                select=_selector(cfg, params), **common)

@@ -292,11 +292,40 @@ def shard_models(tree, mesh: Mesh):
     sharding = NamedSharding(mesh, PartitionSpec("model"))
 
     def place(x):
+        if isinstance(x, jax.Array) and x.sharding == sharding:
+            return x  # placed already (build_sharded)
         if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
             return jax.random.wrap_key_data(place(jax.random.key_data(x)))
         return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
 
     return jax.tree.map(place, tree)
+
+
+def build_sharded(build: Callable, inputs: tuple, mesh: Mesh):
+    """``build(*inputs)`` — stacked models from stacked rows of ``inputs`` (keys, params,
+    starting weights), row by row — placed on the mesh's model axis as ``shard_models``
+    places it, but each process builds only the rows of its own devices' shards: no process
+    holds, even briefly, the replay buffers of the models other hosts train."""
+    sharding = NamedSharding(mesh, PartitionSpec("model"))
+    is_key = lambda x: jnp.issubdtype(x.dtype, jax.dtypes.prng_key)  # noqa: E731
+    as_data = lambda tree: jax.tree.map(  # noqa: E731
+        lambda x: jax.random.key_data(x) if is_key(x) else x, tree)
+    shapes, treedef = jax.tree.flatten(jax.eval_shape(build, *inputs))
+    data_shapes = jax.tree.leaves(jax.eval_shape(lambda *a: as_data(build(*a)), *inputs))
+    built: dict[tuple, list] = {}
+
+    def shard(index, leaf: int):
+        rows = index[0]
+        if (rows.start, rows.stop) not in built:
+            part = jax.tree.map(lambda x: x[rows], inputs)
+            built[rows.start, rows.stop] = jax.tree.leaves(jax.device_get(as_data(build(*part))))
+        return built[rows.start, rows.stop][leaf][(slice(None), *index[1:])]
+
+    leaves = []
+    for i, (shape, data) in enumerate(zip(shapes, data_shapes, strict=True)):
+        x = jax.make_array_from_callback(data.shape, sharding, lambda index, i=i: shard(index, i))
+        leaves.append(jax.random.wrap_key_data(x) if is_key(shape) else x)
+    return jax.tree.unflatten(treedef, leaves)
 
 
 def gather(tree):
