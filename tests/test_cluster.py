@@ -124,6 +124,7 @@ def _assert_same_zoo(run_dir: Path, reference: Path) -> None:
         assert (run_dir / name).read_text() == (reference / name).read_text(), name
 
 
+@pytest.mark.xdist_group("single-process-reference")  # one reference run per test session
 def test_two_processes_train_the_single_process_zoo(tmp_path, single):
     """Two processes of one device each form the same two-device mesh as one process with two
     devices: the same padding, the same phase-2 groups, the same per-device programs."""
@@ -132,6 +133,7 @@ def test_two_processes_train_the_single_process_zoo(tmp_path, single):
     _assert_same_zoo(tmp_path / "multi", single)
 
 
+@pytest.mark.xdist_group("single-process-reference")
 def test_a_killed_process_and_a_resume_of_both_finish_the_same_zoo(tmp_path, single):
     """Process 1 is killed after phase 2's first chunk (a checkpoint every chunk); process 0
     then stops with one line instead of waiting for its peer for ever; both restarted with
