@@ -150,7 +150,6 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     import jax
-    from jax.errors import JaxRuntimeError
 
     from jaxcross.learn.pipeline import train_zoo
     from jaxcross.learn.runner import CheckpointError, is_writer, prune_checkpoints
@@ -163,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    except JaxRuntimeError as err:
+    except Exception as err:  # noqa: BLE001 — with several processes, any failure ends the run
         if coords is None:
             raise
         cluster.exit_lost_peer(err, jax.process_index(), run_dir)

@@ -137,13 +137,15 @@ def join(coords: Coordinates) -> None:
 
 
 def exit_lost_peer(err: BaseException, process_id: int, run_dir) -> NoReturn:
-    """End this process after a collective failed in a multi-process run (a peer died or was
-    killed): one line, then ``os._exit`` — the normal exit would wait in JAX's shutdown
-    barrier for the dead peer and then abort with a C++ stack trace."""
-    reason = (str(err).strip().splitlines() or [type(err).__name__])[0]
-    print(f"error: process {process_id} lost a peer process ({reason}); the checkpoints in "
-          f"{run_dir} are whole: restart every process with --resume --out {run_dir}",
-          file=sys.stderr, flush=True)
+    """End this process after its part of a multi-process run failed — almost always a
+    collective or barrier (gloo's, or orbax's checkpoint barrier) that lost a peer process:
+    one line, then ``os._exit``. The normal exit would wait in JAX's shutdown barrier for the
+    dead peer and then abort with a C++ stack trace."""
+    first = (str(err).strip().splitlines() or [""])[0]
+    reason = f"{type(err).__name__}: {first}" if first else type(err).__name__
+    print(f"error: process {process_id} stopped, most likely because it lost a peer process "
+          f"({reason}); the checkpoints in {run_dir} are whole: restart every process with "
+          f"--resume --out {run_dir}", file=sys.stderr, flush=True)
     sys.stdout.flush()
     os._exit(LOST_PEER_STATUS)
 
