@@ -19,7 +19,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 from tqdm import tqdm
@@ -40,19 +39,15 @@ class CheckpointError(ValueError):
     by another configuration. The message is one line and names the folder."""
 
 
-def _is_key(x) -> bool:
-    return jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
-
-
 def _named_leaves(tree) -> tuple[dict[str, tuple[str, object]], object]:
     """``{storage name: (readable name, leaf)}`` and the tree's structure. PRNG keys are stored
     as their raw uint32 data; storage names keep to letters, digits and ``_``."""
     leaves, treedef = jax.tree_util.tree_flatten_with_path(tree)
     named = {}
     for path, leaf in leaves:
-        name = jax.tree_util.keystr(path)
-        stored = re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_") + ("_key" if _is_key(leaf) else "")
-        named[stored] = (name, jax.random.key_data(leaf) if _is_key(leaf) else leaf)
+        name, key = jax.tree_util.keystr(path), trainer.is_key(leaf)
+        stored = re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_") + ("_key" if key else "")
+        named[stored] = (name, jax.random.key_data(leaf) if key else leaf)
     if len(named) != len(leaves):
         raise ValueError("two leaves of the checkpointed tree share a storage name")
     return named, treedef
@@ -105,7 +100,7 @@ class PhaseCheckpoints:
         except Exception as err:  # a shard file cut or edited after its metadata was written
             raise CheckpointError(f"checkpoint {self.folder} is unreadable "
                                   f"({type(err).__name__}); {redo}") from None
-        leaves = [jax.random.wrap_key_data(flat[k]) if _is_key(leaf) else flat[k]
+        leaves = [jax.random.wrap_key_data(flat[k]) if trainer.is_key(leaf) else flat[k]
                   for k, leaf in zip(named, jax.tree.leaves(like), strict=True)]
         return jax.tree_util.tree_unflatten(treedef, leaves)
 
@@ -155,8 +150,9 @@ def run_phase(
     carry = {"models": trainer.shard_models(models, mesh), "best_online": nets,
              "best_score": np.full(count, -np.inf, np.float32)}
     ckpt = PhaseCheckpoints(run_dir / CHECKPOINTS / name)
-    if resume and ckpt.latest() is not None:
-        start = ckpt.latest()
+    latest = ckpt.latest() if resume else None
+    if latest is not None:
+        start = latest
         if not 0 < start <= chunks:
             raise CheckpointError(f"checkpoint {ckpt.folder} is of chunk {start}, not of "
                                   f"1..{chunks}: edited or from another configuration")

@@ -285,6 +285,11 @@ def model_mesh(devices: int | None = None) -> Mesh:
     return Mesh(np.array(jax.devices()[:devices]), ("model",))
 
 
+def is_key(x) -> bool:
+    """Whether ``x`` holds typed PRNG keys (stored and placed as their uint32 key data)."""
+    return jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
 def shard_models(tree, mesh: Mesh):
     """Place every leaf's leading (model) axis across the mesh's devices. Each process
     places only the shards of its own devices (``jax.make_array_from_callback``), so with
@@ -294,7 +299,7 @@ def shard_models(tree, mesh: Mesh):
     def place(x):
         if isinstance(x, jax.Array) and x.sharding == sharding:
             return x  # placed already (build_sharded)
-        if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
+        if is_key(x):
             return jax.random.wrap_key_data(place(jax.random.key_data(x)))
         return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
 
@@ -307,7 +312,6 @@ def build_sharded(build: Callable, inputs: tuple, mesh: Mesh):
     places it, but each process builds only the rows of its own devices' shards: no process
     holds, even briefly, the replay buffers of the models other hosts train."""
     sharding = NamedSharding(mesh, PartitionSpec("model"))
-    is_key = lambda x: jnp.issubdtype(x.dtype, jax.dtypes.prng_key)  # noqa: E731
     as_data = lambda tree: jax.tree.map(  # noqa: E731
         lambda x: jax.random.key_data(x) if is_key(x) else x, tree)
     shapes, treedef = jax.tree.flatten(jax.eval_shape(build, *inputs))
