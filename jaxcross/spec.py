@@ -59,6 +59,12 @@ def theta_name(theta: Sequence[int]) -> str:
     return variant_name(theta_to_exponent(np.array(t)))
 
 
+def theta_of_name(name: str) -> tuple[int, int, int] | None:
+    """A shaped variant's θ from its name ("0.33_2.0_1.0" → (−2, 1, 0)); None for any other
+    name (e.g. ``"fixed"``). The inverse of ``theta_name``."""
+    return _THETA_OF_NAME.get(name)
+
+
 def _is_int(v) -> bool:
     return isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_)
 
@@ -91,3 +97,4 @@ def likert_to_theta(rating):
 
 
 BASE_NAME = theta_name(BASE_THETA)  # "1.0_1.0_1.0", the linear model
+_THETA_OF_NAME = {v.name: v.theta for v in variant_grid()}

@@ -30,9 +30,15 @@ def test_theta_exponent_and_name_agree_with_the_published_zoo(index):
     name = entry["name"].removeprefix(PREFIX)
     assert variant.theta == theta
     assert variant.name == name == spec.theta_name(theta) == spec.variant_name(exponents)
+    assert spec.theta_of_name(name) == theta
     assert [round(e, 2) for e in variant.exponents] == list(exponents)
     assert list(spec.theta_to_exponent(np.array(theta))) == list(variant.exponents)
     assert [spec.exponent_label(e) for e in exponents] == name.split("_")
+
+
+@pytest.mark.parametrize("name", ["fixed", "1.0_1.0", "1.0_1.0_1.00", "4.0_1.0_1.0", ""])
+def test_theta_of_name_is_none_for_what_is_not_a_variant_name(name):
+    assert spec.theta_of_name(name) is None
 
 
 def test_exponents_are_exact_not_the_two_decimal_labels():

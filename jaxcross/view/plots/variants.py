@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcross.spec import TERMS, THETAS
+from jaxcross.spec import TERMS, THETAS, theta_of_name
 from jaxcross.view.plots.base import (
     _RATE_METRICS,
     METRIC_LABELS,
@@ -33,7 +33,6 @@ GOVERNED = {
     "position": ("steps_to_goal", "min_gap_px"),
     "steering": ("mean_heading_change", "direction_changes"),
 }
-_SPELLED_THETA = {"0.33": -2, "0.5": -1, "1.0": 0, "2.0": 1, "3.0": 2}
 
 
 def _theta_of(model: Mapping) -> tuple[int, int, int] | None:
@@ -139,10 +138,9 @@ def variant_models(models) -> list[Mapping]:
         return list(models)
     out = []
     for name, metrics in models.items():
-        parts = str(name).split("#")[0].split("_")
-        if len(parts) == 3 and all(p in _SPELLED_THETA for p in parts):
-            theta = dict(zip(("speed", "position", "steering"),
-                             (_SPELLED_THETA[p] for p in parts), strict=True))
+        theta = theta_of_name(str(name).split("#")[0])
+        if theta is not None:
+            theta = dict(zip(TERMS, theta, strict=True))
             out.append({"name": name, "reward": "shaped", "theta": theta, **metrics})
     return out
 
