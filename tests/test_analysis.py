@@ -411,6 +411,10 @@ def test_report_has_every_figure_as_a_non_blank_png(study):
         assert f"]({rel})" in md
 
 
+def _refuse(constant):
+    raise AssertionError(f"summary.json is not strict JSON: it holds {constant}")
+
+
 def test_report_names_skipped_sessions_and_keeps_them_out(study):
     root, out = study
     html = (out / "report.html").read_text()
@@ -420,7 +424,7 @@ def test_report_names_skipped_sessions_and_keeps_them_out(study):
     with (out / "tables" / "sessions.csv").open() as fh:
         analysed = {r["participant"] for r in csv.DictReader(fh)}
     assert "BADCSV" not in analysed and "PARTIAL" in analysed and len(analysed) == 13
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text(), parse_constant=_refuse)
     assert summary["n_sessions"] == 13 and summary["n_partial"] == 1
     assert {p["participant"] for p in summary["problems"] if p["kind"] == "bad"} == {
         "BADCSV", "NOMETA", "DUPLICATE"}

@@ -1,6 +1,6 @@
-"""The report's output formats: tables as CSV (``write_csv``), values as JSON
-(``json_safe``: non-finite numbers as null), and ``Doc``, one small document model rendered
-to both HTML (with its CSS) and Markdown."""
+"""The report's output formats: tables as CSV (``write_csv``) and ``Doc``, one small document
+model rendered to both HTML (with its CSS) and Markdown. (Values go to JSON through
+``jaxcross.io.write_json``, the tree's one convention.)"""
 
 from __future__ import annotations
 
@@ -34,20 +34,6 @@ def write_csv(table: Table, path: Path) -> Path:
         for row in table.rows:
             w.writerow([_csv_value(v) for v in row])
     return path
-
-
-def json_safe(v):
-    if isinstance(v, dict):
-        return {str(k): json_safe(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [json_safe(x) for x in v]
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, float | np.floating):
-        return None if not math.isfinite(float(v)) else float(v)
-    if isinstance(v, Path):
-        return str(v)
-    return v
 
 
 class Doc:

@@ -10,7 +10,6 @@ Writes into ``out_dir``:
 
 from __future__ import annotations
 
-import json
 import time
 from collections import Counter
 from dataclasses import dataclass, field, replace
@@ -19,11 +18,12 @@ from pathlib import Path
 
 from experiment.analysis import figures as figs
 from experiment.analysis import selectors as sel
-from experiment.analysis.document import Doc, json_safe, write_csv
+from experiment.analysis.document import Doc, write_csv
 from experiment.analysis.load import AnalysisError, Dataset, Design, Problem, load_sessions
 from experiment.analysis.paper import comparison_table
 from experiment.analysis.results import TEST_SHOW, Results, Table, analyse_dataset
 from experiment.analysis.training import Training, build_training
+from jaxcross.io import write_json
 
 
 @dataclass
@@ -212,8 +212,7 @@ def analyse(sessions_dir, out_dir, run_dir=None, include_partial: bool = True) -
         "tables": {k: str(v.relative_to(out)) for k, v in tables.items()},
         "timings": timings,
     }
-    summary_path.write_text(json.dumps(json_safe(summary), indent=1, ensure_ascii=False),
-                            encoding="utf-8")
+    write_json(summary_path, summary)
     return report
 
 
