@@ -40,10 +40,10 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from experiment import raters as raters_mod  # noqa: E402
+from experiment.batch import BatchRunner  # noqa: E402
 from experiment.selectors import fit_deviation, population_prior  # noqa: E402
 from experiment.session import DIRECTIONS, Session, SessionConfig  # noqa: E402
 from experiment.simulate import (  # noqa: E402
-    BatchRunner,
     best_theta,
     variant_behaviours,
     variant_scores,

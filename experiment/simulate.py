@@ -5,11 +5,9 @@
 Each simulated participant (``experiment.raters``) runs the real session logic
 (``experiment.session``: Algorithm 1) and writes the real files (``experiment.storage``: the same
 ``session.json``, ``trials.csv`` and trajectories as a lab session, resumable the same way). The
-trials of all participants that are due run together: one jitted, vmapped ``lax.scan`` over the
-env's own ``step_with_draws`` steps every participant's current trial at once, the car driven by
-that trial's zoo model (greedy, the same weights in float32) or by a human recording, the
-pedestrian by the env's walker (``jaxcross.core.dynamics.walker_step``) in the participant's walking
-style, clamped to the screen as the keys are, with the participant's per-trial draws. Then
+trials of all participants that are due run together, in one batch (``experiment.batch``: the
+evaluation's own greedy step, the car a zoo model or a human recording, the pedestrian the env's
+walker in the participant's walking style, clamped to the screen as the keys are). Then
 each participant rates their trial from its trajectory, and Algorithm 1 picks their next model.
 
 At the end a summary says whether Algorithm 1 moved toward the raters' hidden preferences: each
@@ -38,208 +36,20 @@ import numpy as np  # noqa: E402
 
 from experiment import raters as raters_mod  # noqa: E402
 from experiment import storage  # noqa: E402
+from experiment.batch import BatchRunner  # noqa: E402
 from experiment.session import (  # noqa: E402
     DIRECTIONS,
-    LINEAR,
     Session,
     SessionConfig,
     TrialPlan,
     add_design_arguments,
-    cap_steps,
     check_zoo,
     design_from_args,
 )
 from jaxcross.spec import FIXED_NAME, variant_grid  # noqa: E402
 from jaxcross.zoo import ZooError  # noqa: E402
 
-OUTCOME_CODES = ("goal", "collision", "timeout", "timeout")  # 3: the recording ran out
 FPS = 60
-CHUNK = 64  # env steps per jitted call; the batch stops after the chunk in which all rows end
-
-
-# ------------------------------------------------------------------------ batched episodes
-
-
-class BatchRunner:
-    """Runs one trial per row for a fixed number of rows, all in one jitted call.
-
-    Models: every zoo model in stack order; params: one per zoo model (its θ / reward, the
-    preset, the step cap), plus the linear shaped params used by human-driven rows, all with the
-    env's walker as pedestrian (clamped to the screen); each row walks in its own style
-    (``experiment.raters.Walker.vector``) with its own per-step draws (``Walker.draws``)."""
-
-    def __init__(self, zoo, preset: str = "paper", max_steps: int | None = None, drives=()):
-        import jax
-        import jax.numpy as jnp
-
-        from jaxcross.core.presets import make_params, walker_params
-        from jaxcross.core.types import stack_params
-
-        self.zoo = zoo
-        self.index = {name: i for i, name in enumerate(zoo.names)}
-        def walking(p):  # the walker's leaves; each row sets its own style in _prepare_rows
-            return walker_params(cap_steps(p, max_steps), {}, clamp=True)
-
-        params = []
-        for m in zoo.models:
-            reward = "fixed" if m.reward == "fixed" else "shaped"
-            params.append(walking(make_params(preset, m.theta or LINEAR, reward,
-                                              observe_motion=zoo.observes_motion)))
-        params.append(walking(make_params(preset, LINEAR, "shaped",
-                                          observe_motion=zoo.observes_motion)))
-        self.human_params = len(params) - 1
-        self.params = stack_params(params)
-        self.horizon = int(np.max(np.asarray(self.params.time_limit)))
-        n_layers = len(zoo.network["layers"]) - 1
-        self.weights = tuple((jnp.asarray(zoo.weights[f"layer{k}.weight"]),
-                              jnp.asarray(zoo.weights[f"layer{k}.bias"]))
-                             for k in range(n_layers))
-        self.shift = jnp.asarray(zoo.network["input_shift"], jnp.float32)
-        self.scale = jnp.asarray(zoo.network["input_scale"], jnp.float32)
-        self.drives = {d.name: i for i, d in enumerate(drives)}
-        longest = max([len(d.actions) for d in drives] + [1])
-        table = np.full((max(1, len(drives)), longest), 24, np.int32)
-        lengths = np.zeros(max(1, len(drives)), np.int32)
-        for i, d in enumerate(drives):
-            table[i, :len(d.actions)] = d.actions
-            lengths[i] = len(d.actions)
-        self.drive_table, self.drive_lengths = jnp.asarray(table), jnp.asarray(lengths)
-        self._prepare = jax.jit(self._prepare_rows)
-        self._chunk = jax.jit(self._run_chunk)
-
-    def _prepare_rows(self, weights, all_params, drive_table, drive_lengths, model_idx,
-                      param_idx, direction, drive_idx, style):
-        """Per-row weights, params (with the row's walker style), recording and initial state
-        (the walker at the keyboard spawn)."""
-        import jax
-        import jax.numpy as jnp
-
-        from jaxcross.core import env
-        from jaxcross.core.types import WALKER_PED
-
-        def one(m, p, d, di, w):
-            layers = tuple((wt[m], b[m]) for wt, b in weights)
-            params = jax.tree.map(lambda x: x[p], all_params)
-            w = w.astype(params.walker_low.dtype)
-            rows = jnp.broadcast_to(w, params.walker_low.shape)
-            params = params.replace(walker_low=rows, walker_high=rows)  # = walker_params(.)
-            state = env.initial_state(d, jnp.asarray(env.KEYBOARD_SPAWN), params,
-                                      kind=WALKER_PED, walker=w)
-            carry = (state, env.observe(state), jnp.array(False), jnp.array(2, jnp.int32))
-            return layers, params, drive_table[di], drive_lengths[di], carry
-
-        return jax.vmap(one)(model_idx, param_idx, direction, drive_idx, style)
-
-    def _run_chunk(self, rows, carry, t0, use_rec, draws, shift, scale):
-        """``CHUNK`` env steps of every row from step ``t0``: (carry, per-step records)."""
-        import jax
-        import jax.numpy as jnp
-
-        from jaxcross.core import env
-        from jaxcross.learn import dqn
-        from jaxcross.zoo.policy import mlp_q
-
-        def one(row, carry, rec_on, dr):
-            layers, params, rec, rec_len = row
-
-            def body(carry, t):
-                state, obs, done, outcome = carry
-                q = mlp_q(layers, shift, scale, obs.features)
-                action = jnp.where(rec_on, rec[jnp.minimum(t, rec.shape[0] - 1)],
-                                   dqn.masked_argmax(q, obs.action_mask))
-                out_of_drive = rec_on & (t >= rec_len)
-                obs2, state2, _, term, trunc, info = env.step_with_draws(
-                    state, action, dr[jnp.minimum(t, dr.shape[0] - 1)], params)
-                live = ~done & ~out_of_drive
-                ended = live & (term | trunc)
-                code = jnp.where(info["collision"], 1, jnp.where(info["goal"], 0, 2))
-                outcome = jnp.where(ended, code, jnp.where(~done & out_of_drive, 3, outcome))
-                keep = lambda new, old: jax.tree.map(  # noqa: E731
-                    lambda a, b: jnp.where(live, a, b), new, old)
-                carry = (keep(state2, state), keep(obs2, obs), done | out_of_drive | ended,
-                         outcome)
-                return carry, (obs2.features[:2], obs2.features[8:11], info["action"], live)
-
-            return jax.lax.scan(body, carry, t0 + jnp.arange(CHUNK))
-
-        return jax.vmap(one)(rows, carry, use_rec, draws)
-
-    def run(self, plans: list[TrialPlan | None], styles: np.ndarray, draws: np.ndarray
-            ) -> list[dict | None]:
-        """One trajectory dict per plan (None rows are padding and return None).
-
-        ``styles``: float[rows, WALKER_SIZE], each row's walker (``Walker.vector``); ``draws``:
-        float[rows, ≥ horizon, PED_DRAWS], each row's per-step walker uniforms
-        (``Walker.draws``)."""
-        from jaxcross.core.dynamics import PED_DRAWS
-        from jaxcross.core.env import KEYBOARD_SPAWN
-        from jaxcross.core.types import CAR_START, WALKER_SIZE
-
-        n = len(plans)
-        model_idx = np.zeros(n, np.int32)
-        param_idx = np.zeros(n, np.int32)
-        direction = np.zeros(n, np.int32)
-        use_rec = np.zeros(n, bool)
-        drive_idx = np.zeros(n, np.int32)
-        for i, plan in enumerate(plans):
-            if plan is None:
-                continue
-            direction[i] = plan.direction_index
-            if plan.trial_type == "human":
-                use_rec[i], drive_idx[i] = True, self.drives[plan.drive]
-                param_idx[i] = self.human_params
-            else:
-                model_idx[i] = param_idx[i] = self.index[plan.model]
-        styles = np.asarray(styles, np.float32)
-        draws = np.asarray(draws, np.float32)
-        if styles.shape != (n, WALKER_SIZE):
-            raise ValueError(f"styles must have shape ({n}, {WALKER_SIZE}), got {styles.shape}")
-        if draws.ndim != 3 or draws.shape[0] != n or draws.shape[1] < self.horizon or \
-                draws.shape[2] != PED_DRAWS:
-            raise ValueError(f"draws must have shape ({n}, >= {self.horizon}, {PED_DRAWS}), "
-                             f"got {draws.shape}")
-        rows = self._prepare(self.weights, self.params, self.drive_table, self.drive_lengths,
-                             model_idx, param_idx, direction, drive_idx, styles)
-        *rows, carry = rows
-        pieces = []
-        for t0 in range(0, self.horizon, CHUNK):  # stop early once every row has ended
-            carry, ys = self._chunk(tuple(rows), carry, np.int32(t0), use_rec, draws,
-                                    self.shift, self.scale)
-            pieces.append(ys)
-            if bool(np.all(np.asarray(carry[2]))):
-                break
-        car, ped, actions, live = (np.concatenate([np.asarray(p[k]) for p in pieces], axis=1)
-                                   for k in range(4))
-        outcome = np.asarray(carry[3])
-        results: list[dict | None] = []
-        for i, plan in enumerate(plans):
-            if plan is None:
-                results.append(None)
-                continue
-            steps = int(live[i].sum())
-            car_xy = np.concatenate([CAR_START[direction[i]][None], car[i, :steps]]).astype(int)
-            ped_xy = np.concatenate([np.asarray(KEYBOARD_SPAWN, ped.dtype)[None],
-                                     ped[i, :steps, :2]])
-            present = np.concatenate([[True], ped[i, :steps, 2] > 0])
-            ped_list = _numbers(ped_xy)
-            if not present.all():
-                ped_list = [p if ok else None for p, ok in zip(ped_list, present, strict=True)]
-            code = int(outcome[i])
-            results.append({
-                "car": car_xy.tolist(), "pedestrian": ped_list,
-                "actions": actions[i, :steps].tolist(),
-                "outcome": OUTCOME_CODES[code],
-                "end": ("goal", "collision", "timeout", "end_of_drive")[code],
-                "steps": steps,
-            })
-        return results
-
-
-def _numbers(a: np.ndarray) -> list:
-    """Nested lists of an array: ints where every value is whole (keyboard px), else floats."""
-    if np.all(a == np.round(a)):
-        return a.astype(np.int64).tolist()
-    return a.astype(np.float64).tolist()
 
 
 # ------------------------------------------------------------------------ calibration

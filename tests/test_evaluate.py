@@ -18,6 +18,7 @@ from jaxcross.core.types import ACTION_MOVES, stack_params
 from jaxcross.io import strict_json
 from jaxcross.learn import escape
 from jaxcross.learn import evaluate as ev
+from jaxcross.zoo.policy import mlp_q
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -176,7 +177,7 @@ def _oracle(layers, shift, scale, params, spawn, steps):
 
         def body(carry, draws):
             state, obs, done = carry
-            q = ev.mlp_q(layers, shift, scale, obs.features)
+            q = mlp_q(layers, shift, scale, obs.features)
             action = dqn.masked_argmax(q, obs.action_mask)
             top2 = jnp.sort(jnp.where(obs.action_mask, q, -jnp.inf))[-2:]
             gap = top2[1] - top2[0]  # exact ties (hand-made drivers) go to the lowest id

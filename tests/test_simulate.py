@@ -13,10 +13,11 @@ import pytest
 
 from experiment.__main__ import main as experiment_main
 from experiment.analysis import load_sessions
+from experiment.batch import BatchRunner
 from experiment.drives import default_human_drives
 from experiment.raters import Behaviour, Walker, make_raters, min_distance_px
 from experiment.session import SessionConfig, TrialPlan, env_params
-from experiment.simulate import BatchRunner, simulate
+from experiment.simulate import simulate
 from jaxcross import zoo as zoo_mod
 from jaxcross.core.presets import variant_grid
 from jaxcross.core.types import WALKER_FIELDS

@@ -5,9 +5,10 @@ draws from tables fixed by the seed, whatever the car does and whichever pedestr
 ours and the published zoo — and one pedestrian and the next — are compared episode for episode
 (common random numbers).
 
-One rollout engine (``_rollout``) serves everything: the outcome rates, the behaviour metrics,
-the dash records of the adversarial check and, for the cross-evaluation
-(``jaxcross.learn.crosseval``), the return under every reward variant.
+One rollout engine (``_rollout``, on ``jaxcross.learn.rollout``'s step, which the simulated
+sessions share) serves everything: the outcome rates, the behaviour metrics, the dash records
+of the adversarial check and, for the cross-evaluation (``jaxcross.learn.crosseval``), the
+return under every reward variant.
 
 Per model (``summarise``): ``goal_rate``, ``collision_rate``, ``timeout_rate``, ``mean_return``
 (−inf after a reference collision), ``mean_return_no_collision``, ``steps_to_goal`` (mean over
@@ -29,14 +30,13 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcross.core.dynamics import PED_DRAWS, pedestrian_step
-from jaxcross.core.env import RESET_DRAWS, advance, initial_state_with_draws, observe
+from jaxcross.core.dynamics import PED_DRAWS
+from jaxcross.core.env import RESET_DRAWS, initial_state_with_draws
 from jaxcross.core.presets import (
     PEDESTRIANS,
     SUITE,
@@ -51,15 +51,12 @@ from jaxcross.core.types import (
     PED_H,
     PED_W,
     EnvParams,
-    EnvState,
-    Observation,
     stack_params,
 )
-from jaxcross.learn import dqn
+from jaxcross.learn import rollout
 from jaxcross.learn.escape import can_dart, unavoidable_collisions
 from jaxcross.learn.trainer import gather, model_mesh, shard_models
 from jaxcross.spec import BASE_NAME, BASE_THETA, FIXED_NAME
-from jaxcross.zoo.policy import mlp_q
 
 ENCOUNTER_PX = 100.0  # the pedestrian is "met" within this rect gap of the car
 HORIZON = 641  # steps of the draw tables: the longest episode of either preset
@@ -98,16 +95,6 @@ def _initial_acc(dtype, variants: int | None):
     return jax.tree.map(jnp.asarray, acc)
 
 
-class Play(NamedTuple):
-    """The carry of one greedy episode."""
-
-    t: jax.Array  # int32: steps played
-    state: EnvState
-    obs: Observation
-    done: jax.Array  # bool: the episode has ended (the state is then held)
-    acc: dict  # the per-episode accumulators (``_initial_acc``)
-
-
 def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int,
              variant_reward: Callable | None = None, variants=None):
     """One model: greedy play on every episode of both directions; per-episode accumulators
@@ -122,13 +109,12 @@ def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int
         state = initial_state_with_draws(direction, spawn_draws, params)
         dtype = state.ped.dtype
 
-        def body(play: Play) -> Play:
-            t, state, obs, done, acc = play.t, play.state, play.obs, play.done, play.acc
-            q = mlp_q(layers, shift, scale, obs.features)
-            action = dqn.masked_argmax(q, obs.action_mask)
-            walked = pedestrian_step(state, step_draws[t], params)
-            obs2, state2, reward, term, trunc, info = advance(state, action, walked, params)
-            live = ~done
+        def body(carry):
+            play, acc = carry
+            action = rollout.greedy_action(layers, shift, scale, play.obs)
+            step = rollout.play_step(play, action, step_draws[play.t], params)
+            state, walked, state2, info, live = (step.before, step.walked, step.after.state,
+                                                 step.info, step.live)
             taken = info["action"]
             move = jnp.asarray(ACTION_MOVES)[taken]
             moving = taken != NOOP
@@ -141,7 +127,7 @@ def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int
             dash = live & walked.go & ~state.ped_go
             count = lambda x: live & x  # noqa: E731
             new = {
-                "return": acc["return"] + jnp.where(live, reward, 0.0),
+                "return": acc["return"] + jnp.where(live, step.reward, 0.0),
                 "steps": acc["steps"] + live,
                 "goal": acc["goal"] | count(info["goal"]),
                 "collision": acc["collision"] | count(info["collision"]),
@@ -171,13 +157,11 @@ def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int
                                              direction=state.direction)
                 new["variant_returns"] = acc["variant_returns"] + jnp.where(
                     live, per_variant, 0.0)
-            keep = lambda a, b: jax.tree.map(lambda x, y: jnp.where(live, x, y), a, b)  # noqa: E731
-            return Play(t + 1, keep(state2, state), keep(obs2, obs), done | term | trunc, new)
+            return step.after, new
 
-        start = Play(jnp.zeros((), jnp.int32), state, observe(state), jnp.array(False),
-                     _initial_acc(dtype, n_variants))
-        running = lambda p: (p.t < horizon) & ~p.done  # noqa: E731
-        return jax.lax.while_loop(running, body, start).acc
+        running = lambda c: (c[0].t < horizon) & ~c[0].done  # noqa: E731
+        carry = (rollout.start(state), _initial_acc(dtype, n_variants))
+        return jax.lax.while_loop(running, body, carry)[1]
 
     per_episode = jax.vmap(run, in_axes=(None, 0, 0))
     return jax.vmap(per_episode, in_axes=(0, 0, 0))(jnp.arange(2), spawn, steps)
