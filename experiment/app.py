@@ -31,7 +31,7 @@ from pathlib import Path  # noqa: E402
 
 import pygame  # noqa: E402
 
-from experiment import screens, storage  # noqa: E402
+from experiment import participants, screens, storage, trials  # noqa: E402
 from experiment.session import (  # noqa: E402
     LINEAR,
     Session,
@@ -246,7 +246,7 @@ def save_trial(store, plan: TrialPlan, trajectory, ratings, av: int, rt_safety: 
     outcome = trajectory.outcome if trajectory.outcome in ("goal", "collision") else "timeout"
     car = [list(c) for c in trajectory.car]
     ped = [None if p is None else list(p) for p in trajectory.ped]
-    row = storage.trial_row(
+    row = trials.trial_row(
         store.participant, plan, ratings=ratings, rating_av=av, rt_safety_s=rt_safety,
         rt_av_s=rt_av, outcome=outcome, steps=trajectory.steps, started_at=started,
         ended_at=ended, min_distance_px=min_distance_px(car, ped))
@@ -292,7 +292,7 @@ def build(args: argparse.Namespace, **app_kw) -> App:
     from jaxcross.zoo import load as load_zoo
 
     if args.participant is not None:
-        storage.validate_participant(args.participant)
+        participants.validate_participant(args.participant)
     window = parse_window(args.window)
     storage.check_root(args.out)
     try:

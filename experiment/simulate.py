@@ -35,7 +35,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from experiment import raters as raters_mod  # noqa: E402
-from experiment import storage  # noqa: E402
+from experiment import storage, trials  # noqa: E402
 from experiment.batch import BatchRunner  # noqa: E402
 from experiment.session import (  # noqa: E402
     DIRECTIONS,
@@ -208,7 +208,7 @@ def _finish_trial(rater, session: Session, store: storage.SessionStore, plan: Tr
     ended = started + timedelta(seconds=tr["steps"] / FPS + answer["rt_safety_s"]
                                 + answer["rt_av_s"])
     clock[rater.participant] = ended + timedelta(seconds=2)
-    row = storage.trial_row(
+    row = trials.trial_row(
         rater.participant, plan, ratings=ratings, rating_av=answer["rating_av"],
         rt_safety_s=answer["rt_safety_s"], rt_av_s=answer["rt_av_s"], outcome=tr["outcome"],
         steps=tr["steps"], started_at=started.isoformat(timespec="milliseconds"),

@@ -40,15 +40,14 @@ import contextlib
 import csv
 import io
 import json
-import math
 import os
-import re
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from datetime import UTC, datetime
 from pathlib import Path
 
-from experiment.trials import AV_MAX, AV_MIN, COLUMNS, OUTCOMES
+from experiment.participants import session_folder, validate_participant
+from experiment.trials import COLUMNS, csv_line
 from jaxcross.io import atomic_write
 from jaxcross.paths import cannot_write
 
@@ -65,9 +64,6 @@ TRAJECTORY_DIR = "trajectories"
 SELECTOR_FILE = "selector.json"
 LOCK_FILE = ".lock"
 IDENTITY_KEYS = ("config", "seed", "zoo_sha256", "human_drives")
-ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
-_RESERVED = {"con", "prn", "aux", "nul", *(f"com{i}" for i in range(1, 10)),
-             *(f"lpt{i}" for i in range(1, 10))}
 _PAUSE_ENV = "JAXCROSS_TORN_WRITE_PAUSE_S"
 
 
@@ -92,25 +88,6 @@ def trajectory_name(trial: int) -> str:
     return f"trial_{trial:02d}.json"
 
 
-def validate_participant(participant: object) -> str:
-    """The ID if it is a safe pseudonym, else ValueError saying what is wrong."""
-    if not isinstance(participant, str) or participant == "":
-        raise ValueError("participant ID is empty")
-    shown = participant if len(participant) <= 40 else participant[:40] + "…"
-    if "/" in participant or "\\" in participant or os.sep in participant:
-        raise ValueError(f"participant ID {shown!r} contains a path separator")
-    if ".." in participant:
-        raise ValueError(f"participant ID {shown!r} contains '..'")
-    if len(participant) > 64:
-        raise ValueError(f"participant ID is {len(participant)} characters long (at most 64)")
-    if not ID_PATTERN.fullmatch(participant):
-        raise ValueError(f"participant ID {shown!r} may use only letters, digits, '_' and '-', "
-                         f"starting with a letter or digit")
-    if participant.lower() in _RESERVED:
-        raise ValueError(f"participant ID {shown!r} is a reserved device name")
-    return participant
-
-
 def check_root(root) -> Path:
     """``root`` if a sessions folder can be made or written there; StorageError (one line)
     naming the reason otherwise. Checked before any work, and creates nothing (a session quit
@@ -119,62 +96,6 @@ def check_root(root) -> Path:
     if reason:
         raise StorageError(f"sessions folder {root} {reason}")
     return Path(root)
-
-
-def session_folder(root, participant: str) -> Path:
-    """``root/<participant>``, checked: a valid ID whose resolved folder lies inside root."""
-    validate_participant(participant)
-    base = Path(root).resolve()
-    folder = (base / participant).resolve()
-    if folder.parent != base:
-        raise ValueError(f"participant folder for {participant!r} resolves to {folder}, "
-                         f"outside {base}")
-    return folder
-
-
-# ---------------------------------------------------------------------------------- rows
-
-
-def _cell(value) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        raise TypeError("booleans are not trial values")
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            return ""
-        return repr(value + 0.0)
-    return str(value)
-
-
-def trial_row(participant: str, plan, *, ratings: Sequence[float], rating_av: int,
-              rt_safety_s: float, rt_av_s: float, outcome: str, steps: int,
-              started_at: str, ended_at: str, min_distance_px: float | None) -> dict[str, str]:
-    """One ``trials.csv`` row (strings, in ``COLUMNS`` order) from a ``TrialPlan`` and results."""
-    if outcome not in OUTCOMES:
-        raise ValueError(f"outcome must be one of {', '.join(OUTCOMES)}, not {outcome!r}")
-    if not (isinstance(rating_av, int) and AV_MIN <= rating_av <= AV_MAX):
-        raise ValueError(f"rating_av must be an integer {AV_MIN}…{AV_MAX}, not {rating_av!r}")
-    theta = plan.theta if plan.theta is not None else (None, None, None)
-    values = {
-        "participant": participant, "block": plan.block, "trial": plan.trial,
-        "trial_in_block": plan.trial_in_block, "trial_type": plan.trial_type,
-        "model": plan.model, "theta_speed": theta[0], "theta_position": theta[1],
-        "theta_steering": theta[2], "direction": plan.direction, "colour": plan.colour,
-        "rating_speed": float(ratings[0]), "rating_position": float(ratings[1]),
-        "rating_steering": float(ratings[2]), "rating_av": int(rating_av),
-        "rt_safety_s": round(float(rt_safety_s), 3), "rt_av_s": round(float(rt_av_s), 3),
-        "outcome": outcome, "steps": int(steps), "started_at": started_at,
-        "ended_at": ended_at,
-        "min_distance_px": None if min_distance_px is None else round(float(min_distance_px), 2),
-    }
-    return {k: _cell(values[k]) for k in COLUMNS}
-
-
-def _csv_line(cells: Sequence[str]) -> bytes:
-    buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow(cells)
-    return buf.getvalue().encode("utf-8")
 
 
 # ---------------------------------------------------------------------------------- files
@@ -329,7 +250,7 @@ class SessionStore:
             "finished": False, "finished_at": None,
         }
         atomic_write(self.session_path, _json_bytes(self.meta), self.durable)
-        atomic_write(self.trials_path, _csv_line(COLUMNS), self.durable)
+        atomic_write(self.trials_path, csv_line(COLUMNS), self.durable)
         self.rows = []
 
     def _resume(self, meta: dict, identity: dict, info: Mapping) -> None:
@@ -344,7 +265,7 @@ class SessionStore:
             with contextlib.suppress(OSError):
                 stale.unlink()
         if not self.trials_path.exists():
-            atomic_write(self.trials_path, _csv_line(COLUMNS), self.durable)
+            atomic_write(self.trials_path, csv_line(COLUMNS), self.durable)
         self.rows = self._read_rows(repair=True)
         runs = list(meta.get("runs") or [])
         runs.append({"started_at": now_iso(), "first_trial": len(self.rows) + 1, **dict(info)})
@@ -355,7 +276,7 @@ class SessionStore:
         """The complete rows of trials.csv; a torn last line is cut off (when ``repair``)."""
         path = self.trials_path
         data = path.read_bytes()
-        header = _csv_line(COLUMNS)
+        header = csv_line(COLUMNS)
         if not data.startswith(header):
             if header.startswith(data) and repair:  # header itself torn (crash at creation)
                 atomic_write(path, header, self.durable)
@@ -407,7 +328,7 @@ class SessionStore:
             raise ValueError("a trial row must have exactly the COLUMNS, in order")
         atomic_write(self.trajectory_dir / trajectory_name(trial),
                      _json_bytes(dict(trajectory), indent=None), self.durable)
-        line = _csv_line([row[c] for c in COLUMNS])
+        line = csv_line([row[c] for c in COLUMNS])
         fd = os.open(self.trials_path, os.O_WRONLY | os.O_APPEND)
         try:
             pause = float(os.environ.get(_PAUSE_ENV) or 0)

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from experiment import storage
+from experiment import participants, storage
 from experiment.analysis import load_sessions, schema
 from experiment.session import HumanDrive, SessionConfig
 from experiment.storage import (
@@ -17,8 +17,8 @@ from experiment.storage import (
     SessionMismatchError,
     StorageError,
     start_session,
-    trial_row,
 )
+from experiment.trials import trial_row
 
 DRIVES = [HumanDrive("H_l/traj_0", "right_to_left"), HumanDrive("H_r/traj_0", "left_to_right")]
 CONFIG = SessionConfig(blocks=2, trials_per_block=5, control_trial=3, seed=4)
@@ -42,7 +42,7 @@ def test_bad_ids_are_refused_with_a_clear_value_error(tmp_path, bad, why):
 
 def test_good_ids_and_a_symlink_escaping_dir_is_refused(tmp_path):
     for good in ("P001", "a", "x" * 64, "sub_1-B"):
-        assert storage.validate_participant(good) == good
+        assert participants.validate_participant(good) == good
     outside = tmp_path / "outside"
     outside.mkdir()
     root = tmp_path / "root"
@@ -128,7 +128,7 @@ def test_a_torn_last_line_is_dropped_and_the_trial_reruns(tmp_path, cut):
     store, _ = _run(tmp_path, 3, rng, finish=False)
     path = tmp_path / "P1" / "trials.csv"
     good = path.read_bytes()
-    line = storage._csv_line(list(store.rows[-1].values()))
+    line = storage.csv_line(list(store.rows[-1].values()))
     # simulate a crash while trial 4's row was being written
     torn = line[:cut]
     path.write_bytes(good + torn)
@@ -148,7 +148,7 @@ def test_torn_header_is_rewritten_and_corrupt_rows_are_refused(tmp_path):
     path.write_bytes(path.read_bytes()[:30])
     store, session = start_session(tmp_path, "P1", CONFIG, zoo_sha256=SHA, drives=DRIVES)
     store.close()
-    assert session.completed == 0 and path.read_bytes() == storage._csv_line(storage.COLUMNS)
+    assert session.completed == 0 and path.read_bytes() == storage.csv_line(storage.COLUMNS)
     path.write_bytes(path.read_bytes() + b"P1,1,1\n")
     with pytest.raises(StorageError, match="fields"):
         start_session(tmp_path, "P1", CONFIG, zoo_sha256=SHA, drives=DRIVES)
@@ -157,7 +157,7 @@ def test_torn_header_is_rewritten_and_corrupt_rows_are_refused(tmp_path):
 def test_duplicate_rows_are_refused_not_mixed_in(tmp_path):
     store, _ = _run(tmp_path, 2, np.random.default_rng(0), finish=False)
     path = tmp_path / "P1" / "trials.csv"
-    path.write_bytes(path.read_bytes() + storage._csv_line(list(store.rows[-1].values())))
+    path.write_bytes(path.read_bytes() + storage.csv_line(list(store.rows[-1].values())))
     with pytest.raises(StorageError, match="duplicate"):
         start_session(tmp_path, "P1", CONFIG, zoo_sha256=SHA, drives=DRIVES)
 
@@ -191,13 +191,13 @@ def test_trajectory_is_written_before_the_row_and_rows_need_the_right_trial(tmp_
         def boom(*a, **k):
             raise OSError("disk full")
 
-        real = storage._csv_line
-        storage._csv_line = boom
+        real = storage.csv_line
+        storage.csv_line = boom
         try:
             with pytest.raises(OSError):
                 store.append_trial(row, {"car": [], "pedestrian": [], "actions": []})
         finally:
-            storage._csv_line = real
+            storage.csv_line = real
         assert (tmp_path / "P1" / "trajectories" / "trial_01.json").is_file()
         assert store.rows == []
     with pytest.raises(ValueError):
