@@ -41,8 +41,9 @@ import numpy as np  # noqa: E402
 
 from experiment import raters as raters_mod  # noqa: E402
 from experiment.batch import BatchRunner  # noqa: E402
+from experiment.design import SessionConfig  # noqa: E402
 from experiment.selectors import fit_deviation, population_prior  # noqa: E402
-from experiment.session import DIRECTIONS, Session, SessionConfig  # noqa: E402
+from experiment.session import DIRECTIONS, Session  # noqa: E402
 from experiment.simulate import (  # noqa: E402
     best_theta,
     variant_behaviours,

@@ -59,7 +59,8 @@ def main() -> None:
     args = parser.parse_args()
 
     from experiment import live
-    from experiment.session import SessionConfig, TrialPlan, env_params
+    from experiment.design import SessionConfig
+    from experiment.session import TrialPlan, env_params
     from jaxcross.view.render import CAR_COLOURS, Renderer
     from jaxcross.zoo import load, theta_name
 

@@ -32,16 +32,13 @@ from pathlib import Path  # noqa: E402
 import pygame  # noqa: E402
 
 from experiment import participants, screens, storage, trials  # noqa: E402
-from experiment.session import (  # noqa: E402
-    LINEAR,
-    Session,
+from experiment.design import (  # noqa: E402
     SessionConfig,
-    TrialPlan,
     add_design_arguments,
     check_zoo,
     design_from_args,
-    env_params,
 )
+from experiment.session import LINEAR, Session, TrialPlan, env_params  # noqa: E402
 from jaxcross.spec import BASE_NAME  # noqa: E402
 
 FPS = 60

@@ -37,15 +37,13 @@ import numpy as np  # noqa: E402
 from experiment import raters as raters_mod  # noqa: E402
 from experiment import storage, trials  # noqa: E402
 from experiment.batch import BatchRunner  # noqa: E402
-from experiment.session import (  # noqa: E402
-    DIRECTIONS,
-    Session,
+from experiment.design import (  # noqa: E402
     SessionConfig,
-    TrialPlan,
     add_design_arguments,
     check_zoo,
     design_from_args,
 )
+from experiment.session import DIRECTIONS, Session, TrialPlan  # noqa: E402
 from jaxcross.spec import FIXED_NAME, variant_grid  # noqa: E402
 from jaxcross.zoo import ZooError  # noqa: E402
 

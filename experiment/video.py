@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiment.storage import atomic_write
+from jaxcross.io import atomic_write
 
 VIDEO_FORMATS = (".gif", ".mp4")
 

@@ -346,7 +346,7 @@ def test_item8_out_that_is_a_file_is_a_one_line_error(tmp_path, command):
 
 def test_item8_session_store_turns_os_errors_into_one_line_storage_errors(tmp_path):
     from experiment import storage
-    from experiment.session import SessionConfig
+    from experiment.design import SessionConfig
 
     (tmp_path / "taken").write_text("x")
     with pytest.raises(storage.StorageError, match="cannot write .*taken/P1"):

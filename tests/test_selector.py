@@ -12,6 +12,7 @@ import pytest
 
 from experiment import storage
 from experiment.analysis import analyse
+from experiment.design import SessionConfig, add_design_arguments, design_from_args
 from experiment.selectors import (
     BayesSelector,
     PaperSelector,
@@ -20,13 +21,9 @@ from experiment.selectors import (
     population_prior,
     same_state,
 )
-from experiment.session import (
-    Session,
-    SessionConfig,
-    add_design_arguments,
-    design_from_args,
-)
-from experiment.storage import start_session, trial_row
+from experiment.session import Session
+from experiment.storage import start_session
+from experiment.trials import trial_row
 
 SHA = "ab" * 32
 CONFIG = SessionConfig(blocks=2, trials_per_block=5, control_trial=3, control_kinds=("fixed",),

@@ -9,12 +9,8 @@ import numpy as np
 import pytest
 from conftest import eq4  # the paper's Eq. 4 written out, independent of jaxcross
 
-from experiment.session import (
-    COLOURS,
-    HumanDrive,
-    Session,
-    SessionConfig,
-)
+from experiment.design import SessionConfig
+from experiment.session import COLOURS, HumanDrive, Session
 from jaxcross.zoo import theta_name
 
 DRIVES = [HumanDrive(f"H_l/traj_{i}", "right_to_left") for i in range(5)] + [

@@ -14,9 +14,10 @@ import pytest
 from experiment.__main__ import main as experiment_main
 from experiment.analysis import load_sessions
 from experiment.batch import BatchRunner
+from experiment.design import SessionConfig
 from experiment.drives import default_human_drives
 from experiment.raters import Behaviour, Walker, make_raters, min_distance_px
-from experiment.session import SessionConfig, TrialPlan, env_params
+from experiment.session import TrialPlan, env_params
 from experiment.simulate import simulate
 from jaxcross import zoo as zoo_mod
 from jaxcross.core.presets import variant_grid

@@ -11,7 +11,8 @@ import pytest
 
 from experiment import participants, storage
 from experiment.analysis import load_sessions, schema
-from experiment.session import HumanDrive, SessionConfig
+from experiment.design import SessionConfig
+from experiment.session import HumanDrive
 from experiment.storage import (
     SessionFinishedError,
     SessionMismatchError,
