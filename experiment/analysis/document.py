@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from experiment.analysis.paper import fmt_num
-from experiment.analysis.results import Table
+from experiment.analysis.table import Table
 
 
 def _csv_value(v):

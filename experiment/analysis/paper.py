@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from experiment.analysis.results import Results, Table
+from experiment.analysis.table import Results, Table
 
 
 def fmt_num(x, digits: int = 3) -> str:

@@ -18,10 +18,12 @@ from pathlib import Path
 
 from experiment.analysis import figures as figs
 from experiment.analysis import selectors as sel
+from experiment.analysis.contract import Design
 from experiment.analysis.document import Doc, write_csv
-from experiment.analysis.load import AnalysisError, Dataset, Design, Problem, load_sessions
+from experiment.analysis.load import AnalysisError, Dataset, Problem, load_sessions
 from experiment.analysis.paper import comparison_table
-from experiment.analysis.results import TEST_SHOW, Results, Table, analyse_dataset
+from experiment.analysis.results import analyse_dataset
+from experiment.analysis.table import TEST_SHOW, Results, Table
 from experiment.analysis.training import Training, build_training
 from jaxcross.io import write_json
 

@@ -13,13 +13,13 @@ every table counts them (``n_partial``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats as sps
 
 from experiment.analysis import schema, stats
+from experiment.analysis.balance import design_tables
 from experiment.analysis.load import Dataset
+from experiment.analysis.table import TEST_SHOW, Results, Table
 
 MEASURES = {
     "speed": "rating_speed",
@@ -30,42 +30,6 @@ MEASURES = {
 }
 SAFETY_MEASURES = ("speed", "position", "steering", "mean of 3 aspects")
 AI_TYPES = ("adaptive", "fixed")
-
-
-@dataclass
-class Table:
-    """A result table: written as CSV, shown in the report."""
-
-    name: str  # file stem, e.g. "tests_within"
-    title: str
-    columns: list[str]
-    rows: list[list]
-    note: str = ""
-    show: list[str] | None = None  # columns shown in the report (all when None)
-
-    @classmethod
-    def from_tests(cls, name: str, title: str, tests: list[stats.TestResult], note: str = "",
-                   show: list[str] | None = None) -> Table:
-        cols = stats.TEST_COLUMNS
-        return cls(name, title, cols, [[getattr(t, c) for c in cols] for t in tests], note, show)
-
-    def records(self) -> list[dict]:
-        return [dict(zip(self.columns, row, strict=True)) for row in self.rows]
-
-
-@dataclass
-class Results:
-    tables: dict[str, Table] = field(default_factory=dict)
-    tests: dict[str, list[stats.TestResult]] = field(default_factory=dict)
-
-    def add(self, table: Table) -> Table:
-        self.tables[table.name] = table
-        return table
-
-
-TEST_SHOW = ["comparison", "measure", "n", "n_units", "n_partial", "statistic", "z",
-             "z_directed", "p_two_sided", "p_one_sided", "one_sided", "effect", "median_a",
-             "median_b", "note"]
 
 
 def _group_means(values: np.ndarray, pidx: np.ndarray, n: int, mask=None) -> np.ndarray:
@@ -348,49 +312,6 @@ def theta_tables(ds: Dataset) -> dict[str, Table]:
         note=("first mismatches: " + "; ".join(mismatches)) if mismatches else
         "every adaptive trial's θ follows Algorithm 1 (sessions with the paper selector)")
     return {t.name: t for t in (variant, distance, eq4)}
-
-
-def design_tables(ds: Dataset) -> dict[str, Table]:
-    """Directions per block (binomial test against 1/2), colour counts (χ² against uniform),
-    trial types per position in the block, outcomes per type."""
-    rows = []
-    for b in [*range(1, ds.design.n_blocks + 1), None]:
-        sel = np.ones(len(ds), dtype=bool) if b is None else ds["block"] == b
-        n = int(sel.sum())
-        k = int(np.sum(ds["direction"][sel] == "left_to_right"))
-        p = float(sps.binomtest(k, n, 0.5).pvalue) if n else math.nan
-        rows.append(["all" if b is None else b, n, k, n - k, k / n if n else math.nan, p])
-    directions = Table("design_directions", "Driving directions per block",
-                       ["block", "n", "left_to_right", "right_to_left", "share_left_to_right",
-                        "p_binomial_half"], rows,
-                       note="The original study saw 75 % left to right; a balanced design shows "
-                            "0.5 and a large p.")
-    counts = [int(np.sum(ds["colour"] == c)) for c in schema.COLOURS]
-    chi = sps.chisquare(counts) if sum(counts) else None
-    colours = Table("design_colours", "Car colours shown",
-                    ["colour", "n", "share"],
-                    [[c, k, k / sum(counts) if sum(counts) else math.nan]
-                     for c, k in zip(schema.COLOURS, counts, strict=True)],
-                    note=(f"χ² against uniform: χ²({len(counts) - 1}) = {chi.statistic:.3g}, "
-                          f"p = {chi.pvalue:.3g}") if chi is not None else "")
-    trows = []
-    for k in range(1, ds.design.trials_per_block + 1):
-        sel = ds["trial_in_block"] == k
-        trows.append([k, *[int(np.sum(ds["trial_type"][sel] == t)) for t in schema.TRIAL_TYPES]])
-    types = Table("design_trial_types", "Trial types at each position in a block",
-                  ["trial_in_block", *schema.TRIAL_TYPES], trows)
-    orows = []
-    for t in schema.TRIAL_TYPES:
-        sel = ds["trial_type"] == t
-        orows.append([t, int(sel.sum()),
-                      *[int(np.sum(ds["outcome"][sel] == o)) for o in schema.OUTCOMES],
-                      stats.describe(ds["steps"][sel])["median"],
-                      stats.describe(ds["rt_safety_s"][sel])["median"],
-                      stats.describe(ds["rt_av_s"][sel])["median"]])
-    outcomes = Table("design_outcomes", "Outcomes, trial length and response times by type",
-                     ["trial_type", "n", *schema.OUTCOMES, "median_steps",
-                      "median_rt_safety_s", "median_rt_av_s"], orows)
-    return {t.name: t for t in (directions, colours, types, outcomes)}
 
 
 def analyse_dataset(ds: Dataset) -> Results:

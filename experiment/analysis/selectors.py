@@ -17,7 +17,8 @@ import numpy as np
 
 from experiment.analysis import stats
 from experiment.analysis.load import Dataset, SessionInfo
-from experiment.analysis.results import MEASURES, SAFETY_MEASURES, Table
+from experiment.analysis.results import MEASURES, SAFETY_MEASURES
+from experiment.analysis.table import Table
 
 DEFAULT = "paper"
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiment.analysis.results import Table
+from experiment.analysis.table import Table
 from jaxcross.view.plots import plot_learning_curves, plot_variant_heatmaps
 
 HEATMAP_METRICS = ("goal_rate", "collision_rate", "mean_speed", "mean_heading_change")
