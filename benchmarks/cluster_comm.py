@@ -1,7 +1,7 @@
 """What a multi-process zoo run sends between processes, timed on two local processes (gloo
 CPU collectives over loopback, one XLA device each); prints JSON.
 
-A training run's only cross-process traffic is all-gathers of results (``trainer.gather``):
+A training run's only cross-process traffic is all-gathers of results (``sharding.gather``):
 the chunk statistics every chunk (a few numbers per model), and the online weights of every
 model at each best-weights selection and at the end of a phase (26 KB per 14→64→64→25 net).
 Training itself, selection rollouts and evaluation run on each process's own shards. This

@@ -31,7 +31,7 @@ use_all_cores()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from jaxcross.learn import dqn, pipeline, relabel, trainer  # noqa: E402
+from jaxcross.learn import dqn, pipeline, relabel, sharding, trainer  # noqa: E402
 
 
 def _time(fn, *args, repeats: int = 3) -> float:
@@ -67,9 +67,9 @@ def base_throughput(cfg: TrainConfig, chunks: int) -> dict:
     base, _ = pipeline.phase_models(cfg)
     specs = pipeline._padded(base)
     lc = cfg.base
-    mesh = trainer.model_mesh()
-    params = trainer.shard_models(pipeline._params(specs, cfg), mesh)
-    models = trainer.shard_models(
+    mesh = sharding.model_mesh()
+    params = sharding.shard_models(pipeline._params(specs, cfg), mesh)
+    models = sharding.shard_models(
         trainer.init_models(pipeline._keys(cfg.seed, 1, specs), params, lc), mesh)
     models, compile_s, seconds = _timed_chunks(trainer.make_chunk(lc, mesh), models, params,
                                                lc, chunks)
@@ -92,8 +92,8 @@ def finetune_throughput(cfg: TrainConfig, chunks: int) -> dict:
     lc = cfg.finetune
     base = dqn.init_network(jax.random.key(0), cfg.hidden)
     groups, params, _ = pipeline.head_groups(cfg, lc, specs, base)
-    mesh = trainer.model_mesh()
-    groups, params = trainer.shard_models(groups, mesh), trainer.shard_models(params, mesh)
+    mesh = sharding.model_mesh()
+    groups, params = sharding.shard_models(groups, mesh), sharding.shard_models(params, mesh)
     _, compile_s, seconds = _timed_chunks(relabel.make_chunk(lc, mesh), groups, params, lc,
                                           chunks)
     iterations = chunks * lc.chunk_iterations

@@ -16,7 +16,7 @@ import pytest
 import jaxcross
 from jaxcross.core.presets import make_params, variant_grid
 from jaxcross.core.types import stack_params
-from jaxcross.learn import dqn, relabel, trainer
+from jaxcross.learn import dqn, relabel, sharding, trainer
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -93,7 +93,7 @@ def test_every_head_learns_from_the_shared_stream_and_the_heads_diverge():
     start = jax.tree.map(lambda x: x[None], start)
     groups = relabel.init_groups(jnp.stack([jax.random.key(3)]), params, cfg, start,
                                  jnp.zeros((1, 3)))
-    chunk = relabel.make_chunk(cfg, trainer.model_mesh(1))
+    chunk = relabel.make_chunk(cfg, sharding.model_mesh(1))
     for _ in range(cfg.iterations // cfg.chunk_iterations):
         groups = chunk(groups, params)
     groups, report = relabel.take_stats(groups)

@@ -188,24 +188,24 @@ def test_export_load_round_trip_gives_the_jax_networks_actions(straight, tmp_pat
 _SHARD_SCRIPT = textwrap.dedent("""
     import sys
     import jax, numpy as np
-    from jaxcross.learn import trainer
+    from jaxcross.learn import sharding, trainer
     from jaxcross.core.presets import make_params
     from jaxcross.core.types import stack_params
     cfg = trainer.LearnerConfig(hidden=(16,), envs_per_model=4, buffer_size=256, batch_size=16,
                                 learning_starts=64, iterations=300, chunk_iterations=100)
     params = stack_params([make_params("paper", (0, 0, 0)), make_params("paper", (1, -1, 2))])
     keys = jax.random.split(jax.random.key(7), 2)
-    mesh = trainer.model_mesh()
+    mesh = sharding.model_mesh()
     assert len(mesh.devices.ravel()) == int(sys.argv[2]), mesh
     # each device's rows built on their own equal the rows built together, then placed
-    models = trainer.build_sharded(lambda k, p: trainer.init_models(k, p, cfg), (keys, params),
+    models = sharding.build_sharded(lambda k, p: trainer.init_models(k, p, cfg), (keys, params),
                                    mesh)
-    placed = trainer.shard_models(trainer.init_models(keys, params, cfg), mesh)
+    placed = sharding.shard_models(trainer.init_models(keys, params, cfg), mesh)
     data = lambda x: jax.random.key_data(x) if jax.dtypes.issubdtype(
         x.dtype, jax.dtypes.prng_key) else x
     for a, b in zip(jax.tree.leaves(models), jax.tree.leaves(placed), strict=True):
         assert a.sharding == b.sharding and np.array_equal(data(a), data(b))
-    params = trainer.shard_models(params, mesh)
+    params = sharding.shard_models(params, mesh)
     chunk = trainer.make_chunk(cfg, mesh)
     for _ in range(cfg.iterations // cfg.chunk_iterations):
         models = chunk(models, params)

@@ -55,7 +55,7 @@ from jaxcross.core.types import (
 )
 from jaxcross.learn import rollout
 from jaxcross.learn.escape import can_dart, unavoidable_collisions
-from jaxcross.learn.trainer import gather, model_mesh, shard_models
+from jaxcross.learn.sharding import gather, model_mesh, shard_models
 from jaxcross.spec import BASE_NAME, BASE_THETA, FIXED_NAME
 
 ENCOUNTER_PX = 100.0  # the pedestrian is "met" within this rect gap of the car

@@ -16,7 +16,7 @@ from jaxcross import zoo
 from jaxcross.core.presets import SUITE, make_params
 from jaxcross.core.types import stack_params
 from jaxcross.io import write_json
-from jaxcross.learn import dqn, relabel, runner, trainer
+from jaxcross.learn import dqn, relabel, runner, sharding, trainer
 from jaxcross.learn.evaluate import (
     evaluate_layers,
     evaluate_suite,
@@ -47,7 +47,7 @@ def phase_models(cfg) -> tuple[list[ModelSpec], list[ModelSpec]]:
 
 
 def _padded(specs: list[ModelSpec], multiple: int | None = None) -> list[ModelSpec]:
-    n = trainer.pad_to_devices(len(specs), multiple or len(jax.devices()))
+    n = sharding.pad_to_devices(len(specs), multiple or len(jax.devices()))
     return specs + [specs[-1]] * (n - len(specs))
 
 
@@ -80,7 +80,7 @@ def _selector(cfg, params):
         return None
 
     def score(online) -> np.ndarray:
-        weights = to_zoo_layers(trainer.gather(online))
+        weights = to_zoo_layers(sharding.gather(online))
         layers = [(jax.numpy.asarray(weights[f"layer{i}.weight"]),
                    jax.numpy.asarray(weights[f"layer{i}.bias"])) for i in range(len(weights) // 2)]
         metrics = evaluate_layers(layers, jax.numpy.asarray(dqn.INPUT_SHIFT),
@@ -117,7 +117,7 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     """Phase 2's stacked groups, all started from ``base_online``: the head specs padded to a
     multiple of the (device-padded) group count and split evenly in order. Returns the groups,
     their params [G, H] and the flat params [G·H] (what selection scores them in)."""
-    groups = trainer.pad_to_devices(cfg.finetune_groups, len(jax.devices()))
+    groups = sharding.pad_to_devices(cfg.finetune_groups, len(jax.devices()))
     specs = _padded(head_specs, groups)
     heads = len(specs) // groups
     flat = _params(specs, cfg)
@@ -127,8 +127,8 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
     drive = drive_logits(specs, len(head_specs), cfg.finetune_fixed_share, groups)
     init = lambda *rows: relabel.init_groups(*rows[:2], ft_cfg, *rows[2:])  # noqa: E731
-    models = trainer.build_sharded(init, (_keys(cfg.seed, 2, group_specs), params, start,
-                                          drive), trainer.model_mesh())
+    models = sharding.build_sharded(init, (_keys(cfg.seed, 2, group_specs), params, start,
+                                          drive), sharding.model_mesh())
     return models, params, flat
 
 
@@ -182,8 +182,8 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     base_cfg = cfg.base
     specs = _padded(base_specs)
     params = _params(specs, cfg)
-    models = trainer.build_sharded(lambda k, p: trainer.init_models(k, p, base_cfg),
-                                   (_keys(cfg.seed, 1, specs), params), trainer.model_mesh())
+    models = sharding.build_sharded(lambda k, p: trainer.init_models(k, p, base_cfg),
+                                   (_keys(cfg.seed, 1, specs), params), sharding.model_mesh())
     _, kept = runner.run_phase("base", models, params, base_cfg,
                                model_names=[s.name for s in base_specs],
                                select=_selector(cfg, params), **common)

@@ -35,12 +35,12 @@ from jaxcross.core.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
 from jaxcross.core.reward import RewardTerms, step_reward
 from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
 from jaxcross.learn import dqn
+from jaxcross.learn.sharding import gather
 from jaxcross.learn.trainer import (
     Learner,
     LearnerConfig,
     Learning,
     epsilon_at,
-    gather,
     learn,
     learning_reward,
     make_optimizer,

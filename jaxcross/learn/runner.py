@@ -24,7 +24,7 @@ import orbax.checkpoint as ocp
 from tqdm import tqdm
 
 from jaxcross.io import atomic_write
-from jaxcross.learn import trainer
+from jaxcross.learn import sharding, trainer
 
 CHECKPOINTS = "checkpoints"  # the run folder's subfolder of phase checkpoints
 
@@ -45,7 +45,7 @@ def _named_leaves(tree) -> tuple[dict[str, tuple[str, object]], object]:
     leaves, treedef = jax.tree_util.tree_flatten_with_path(tree)
     named = {}
     for path, leaf in leaves:
-        name, key = jax.tree_util.keystr(path), trainer.is_key(leaf)
+        name, key = jax.tree_util.keystr(path), sharding.is_key(leaf)
         stored = re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_") + ("_key" if key else "")
         named[stored] = (name, jax.random.key_data(leaf) if key else leaf)
     if len(named) != len(leaves):
@@ -100,7 +100,7 @@ class PhaseCheckpoints:
         except Exception as err:  # a shard file cut or edited after its metadata was written
             raise CheckpointError(f"checkpoint {self.folder} is unreadable "
                                   f"({type(err).__name__}); {redo}") from None
-        leaves = [jax.random.wrap_key_data(flat[k]) if trainer.is_key(leaf) else flat[k]
+        leaves = [jax.random.wrap_key_data(flat[k]) if sharding.is_key(leaf) else flat[k]
                   for k, leaf in zip(named, jax.tree.leaves(like), strict=True)]
         return jax.tree_util.tree_unflatten(treedef, leaves)
 
@@ -139,15 +139,15 @@ def run_phase(
     candidates, so a fine-tuned variant is always a fine-tuned model, never a copy of its
     start. Without ``select`` the final weights are kept.
     """
-    mesh = trainer.model_mesh()
+    mesh = sharding.model_mesh()
     chunks = max(1, cfg.iterations // cfg.chunk_iterations)
     select_every = max(1, chunks // max(1, selections))
     writer = is_writer()
     metrics_path = run_dir / "metrics.jsonl"
     start = 0
-    nets = trainer.gather(learner.nets(models))
+    nets = sharding.gather(learner.nets(models))
     count = jax.tree.leaves(nets)[0].shape[0]
-    carry = {"models": trainer.shard_models(models, mesh), "best_online": nets,
+    carry = {"models": sharding.shard_models(models, mesh), "best_online": nets,
              "best_score": np.full(count, -np.inf, np.float32)}
     ckpt = PhaseCheckpoints(run_dir / CHECKPOINTS / name)
     latest = ckpt.latest() if resume else None
@@ -160,7 +160,7 @@ def run_phase(
     if resume and writer:  # with or without a checkpoint: rows a killed run logged after it go
         _truncate_metrics(metrics_path, name, start)
     models = carry["models"]
-    params = trainer.shard_models(params, mesh)
+    params = sharding.shard_models(params, mesh)
     chunk_fn = learner.make_chunk(cfg, mesh)
     steps_per_chunk = cfg.chunk_iterations * cfg.envs_per_model
     last_save = time.monotonic()
@@ -194,7 +194,7 @@ def run_phase(
                 last_save = time.monotonic()
     bar.close()
     ckpt.close()
-    kept = carry["best_online"] if select is not None else trainer.gather(learner.nets(models))
+    kept = carry["best_online"] if select is not None else sharding.gather(learner.nets(models))
     return models, kept
 
 
@@ -205,7 +205,7 @@ def _keep_best(carry: dict, online, select) -> dict:
     better = score > old_score
     pick = lambda new, old: np.where(  # noqa: E731
         better.reshape(-1, *([1] * (np.ndim(new) - 1))), np.asarray(new), np.asarray(old))
-    best = jax.tree.map(pick, trainer.gather(online), carry["best_online"])
+    best = jax.tree.map(pick, sharding.gather(online), carry["best_online"])
     return {**carry, "best_online": best, "best_score": np.maximum(score, old_score)}
 
 
