@@ -66,7 +66,7 @@ def base_throughput(cfg: TrainConfig, chunks: int) -> dict:
     """Phase 1's chunk (base + fixed, per-model DQNs) and its update step's GFLOP/s."""
     base, _ = pipeline.phase_models(cfg)
     specs = pipeline._padded(base)
-    lc = cfg.base
+    lc = cfg.base_learner
     mesh = sharding.model_mesh()
     params = sharding.shard_models(pipeline._params(specs, cfg), mesh)
     models = sharding.shard_models(
@@ -89,7 +89,7 @@ def finetune_throughput(cfg: TrainConfig, chunks: int) -> dict:
     """Phase 2's chunk: head-updates and env steps per second once learning has started."""
     _, variants = pipeline.phase_models(cfg)
     specs = [*variants, pipeline.ModelSpec(pipeline.FIXED_HEAD, "fixed", (0, 0, 0))]
-    lc = cfg.finetune
+    lc = cfg.finetune_learner
     base = dqn.init_network(jax.random.key(0), cfg.hidden)
     groups, params, _ = pipeline.head_groups(cfg, lc, specs, base)
     mesh = sharding.model_mesh()
@@ -157,7 +157,7 @@ def main() -> None:
     out["base"] = base_throughput(cfg, args.chunks)
     out["finetune"] = finetune_throughput(cfg, args.chunks)
     out["peak_rss_gib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 2)
-    lc_base, lc_ft = cfg.base, cfg.finetune
+    lc_base, lc_ft = cfg.base_learner, cfg.finetune_learner
     out["estimated_training_s"] = round(
         out["base"]["seconds_per_iteration"] * lc_base.iterations
         + out["finetune"]["seconds_per_iteration"] * lc_ft.iterations, 1)

@@ -15,9 +15,7 @@ written.
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
-import inspect
 import json
 import sys
 import time
@@ -26,20 +24,15 @@ from pathlib import Path
 
 from jaxcross.io import atomic_write
 from jaxcross.learn import cluster
-from jaxcross.learn.config import QUICK, TrainConfig, load_config, shown, use_all_cores
-
-
-def field_docs(cls) -> dict[str, str]:
-    """Attribute docstrings of a dataclass (the string literal after each field)."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body
-    docs = {}
-    for node, nxt in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(
-            nxt.value, ast.Constant
-        ):
-            docs[node.target.id] = nxt.value.value
-    return docs
+from jaxcross.learn.config import (
+    QUICK,
+    SETTINGS,
+    TrainConfig,
+    flag,
+    load_config,
+    shown,
+    use_all_cores,
+)
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -73,31 +66,28 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                        metavar="SECONDS",
                        help="give up when the cluster has not formed by then (default: "
                             "%(default)g)")
-    docs = field_docs(TrainConfig)
-    for f in dataclasses.fields(TrainConfig):
-        default = f"default: {shown(f.default)}"
-        if f.name in QUICK:
-            default += f"; --quick: {shown(QUICK[f.name])}"
-        help_text = f"{docs.get(f.name, '')} ({default})".strip().replace("%", "%%")
-        if f.type == "bool":
-            parser.add_argument(flag(f.name), type=_parse_bool, default=None, metavar="BOOL",
-                                help=help_text)
-        elif f.name == "hidden":
-            parser.add_argument(flag(f.name), type=int, nargs="+", default=None, metavar="WIDTH",
-                                help=help_text)
+    for path, setting in SETTINGS.items():
+        default = f"default: {shown(setting.default)}"
+        if path in QUICK:
+            default += f"; --quick: {shown(QUICK[path])}"
+        phase = _PHASE_LABELS.get(path.partition(".")[0] if "." in path else "", "")
+        help_text = f"{phase}{setting.doc} ({default})".strip().replace("%", "%%")
+        if setting.type == "bool":
+            parser.add_argument(flag(path), dest=path, type=_parse_bool, default=None,
+                                metavar="BOOL", help=help_text)
+        elif setting.type == "tuple[int, ...]":
+            parser.add_argument(flag(path), dest=path, type=int, nargs="+", default=None,
+                                metavar="WIDTH", help=help_text)
         else:
-            kind = {"int": int, "float": float, "str": str}[f.type]
-            parser.add_argument(flag(f.name), type=kind, default=None, help=help_text)
+            kind = {"int": int, "float": float, "str": str}[setting.type]
+            parser.add_argument(flag(path), dest=path, type=kind, default=None,
+                                metavar=flag(path)[2:].replace("-", "_").upper(), help=help_text)
     return parser
 
 
+_PHASE_LABELS = {"base": "Phase 1: ", "finetune": "Phase 2: "}
 TRAIN_DESCRIPTION = ("Train the whole model zoo (phase 1: base and fixed-reward models; phase 2: "
                      "the 125 variants), evaluate it and export it to the run folder.")
-
-
-def flag(name: str) -> str:
-    """The command-line flag of a TrainConfig field."""
-    return "--" + name.replace("_", "-")
 
 
 def _parse_bool(text: str) -> bool:
@@ -108,27 +98,27 @@ def _parse_bool(text: str) -> bool:
     raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
 
 
+def _given(args: argparse.Namespace) -> dict:
+    """The settings given on the command line, by dotted path."""
+    given = {p: getattr(args, p) for p in SETTINGS if getattr(args, p) is not None}
+    return {p: tuple(v) if isinstance(v, list) else v for p, v in given.items()}
+
+
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    overrides = {}
-    for f in dataclasses.fields(TrainConfig):
-        value = getattr(args, f.name)
-        if value is not None:
-            overrides[f.name] = tuple(value) if f.name == "hidden" else value
-    return TrainConfig.quick(**overrides) if args.quick else TrainConfig(**overrides)
+    given = _given(args)
+    return TrainConfig.quick(given) if args.quick else TrainConfig().replaced(given)
 
 
 def resume_conflicts(args: argparse.Namespace, saved: TrainConfig) -> list[str]:
     """The settings the command line asks for that differ from the run's saved ones, each as
     ``--lr 0.1 (run: 0.0005)``; ``--quick`` asks for its whole budget (QUICK)."""
-    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
-             if getattr(args, f.name) is not None}
+    given = _given(args)
     asked = {**(QUICK if args.quick else {}), **given}
     conflicts = []
-    for name, value in asked.items():
-        value = tuple(value) if name == "hidden" else value
-        if value != getattr(saved, name):
-            origin = flag(name) if name in given else f"--quick's {flag(name)}"
-            conflicts.append(f"{origin} {shown(value)} (run: {shown(getattr(saved, name))})")
+    for path, value in asked.items():
+        if value != saved.value(path):
+            origin = flag(path) if path in given else f"--quick's {flag(path)}"
+            conflicts.append(f"{origin} {shown(value)} (run: {shown(saved.value(path))})")
     return conflicts
 
 
@@ -205,7 +195,7 @@ def prepare_on_process_0(args) -> tuple[Path, TrainConfig]:
     if jax.process_index() == 0:
         return run_dir, cfg
     config = received["config"]
-    return Path(received["run_dir"]), TrainConfig(**{**config, "hidden": tuple(config["hidden"])})
+    return Path(received["run_dir"]), TrainConfig.from_dict(config)
 
 
 def prepare(args) -> tuple[Path, TrainConfig]:

@@ -13,6 +13,7 @@ import dataclasses
 import importlib
 import json
 import math
+import re
 import subprocess
 import sys
 import tomllib
@@ -26,8 +27,8 @@ import yaml
 
 from jaxcross import train as train_cli
 from jaxcross.learn import runner, trainer
-from jaxcross.learn.config import QUICK, RANGES, TrainConfig
-from jaxcross.train import build_parser, resume_conflicts
+from jaxcross.learn.config import QUICK, RANGES, SETTINGS, TrainConfig, flag, load_config
+from jaxcross.train import build_parser, config_from_args, resume_conflicts
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -89,11 +90,11 @@ def test_resume_with_other_flags_names_each_flag_and_both_values(tmp_path):
 
 def test_resume_conflicts_accept_the_same_flags_and_quick_on_a_quick_run():
     parser = build_parser()
-    saved = TrainConfig.quick(lr=1e-3)
+    saved = TrainConfig.quick({"base.lr": 1e-3})
     assert resume_conflicts(parser.parse_args(["--quick", "--lr", "0.001"]), saved) == []
     assert resume_conflicts(parser.parse_args([]), saved) == []
     full = resume_conflicts(parser.parse_args(["--quick"]), TrainConfig())
-    assert f"--quick's --base-iterations {QUICK['base_iterations']} (run: 150000)" in full
+    assert f"--quick's --base-iterations {QUICK['base.iterations']} (run: 150000)" in full
 
 
 # Item 4: a kill before a phase's first checkpoint, then --resume.
@@ -152,10 +153,10 @@ def test_a_bad_value_is_refused_in_one_line_and_nothing_is_written(tmp_path):
 
 
 @pytest.mark.parametrize("flags, field, value", [
-    (["--lr", "-1"], "lr", "-1.0"),
+    (["--lr", "-1"], "base.lr (--lr)", "-1.0"),
     (["--hidden", "64", "-3"], "hidden", "64 -3"),
-    (["--base-iterations", "-5"], "base_iterations", "-5"),
-    (["--finetune-iterations", "0"], "finetune_iterations", "0"),
+    (["--base-iterations", "-5"], "base.iterations (--base-iterations)", "-5"),
+    (["--finetune-iterations", "0"], "finetune.iterations", "0"),
     (["--gamma", "1.5"], "gamma", "1.5"),
     (["--gamma", "0"], "gamma", "0.0"),
     (["--tau", "nan"], "tau", "nan"),
@@ -170,8 +171,8 @@ def test_each_bad_value_is_named_with_its_field(tmp_path, cli, flags, field, val
 
 
 def test_every_numeric_field_has_a_range_that_refuses_something():
-    numeric = [f.name for f in dataclasses.fields(TrainConfig)
-               if f.type in ("int", "float", "tuple[int, ...]")]
+    numeric = [path for path, setting in SETTINGS.items()
+               if setting.type in ("int", "float", "tuple[int, ...]")]
     assert sorted(numeric) == sorted(RANGES)  # a new field must say what values it takes
     candidates = [-1, 0, 1.5, 2**31, math.nan]
     for name in numeric:
@@ -180,7 +181,7 @@ def test_every_numeric_field_has_a_range_that_refuses_something():
             if name == "hidden":
                 value = (value,) if isinstance(value, int) else (1, -1)
             try:
-                TrainConfig(**{name: value})
+                TrainConfig().replaced({name: value})
             except ValueError as err:
                 assert name in str(err), err
                 refused += 1
@@ -188,10 +189,48 @@ def test_every_numeric_field_has_a_range_that_refuses_something():
 
 
 def test_wrong_types_are_refused_with_the_field_name():
-    for name, value in (("lr", "fast"), ("double_dqn", 1), ("base_envs", 2.5),
+    for name, value in (("base.lr", "fast"), ("double_dqn", 1), ("base.envs", 2.5),
                         ("hidden", [64, "x"])):
-        with pytest.raises(ValueError, match=f"^{name} must be"):
-            TrainConfig(**{name: value})
+        with pytest.raises(ValueError, match=f"^{re.escape(name)} (.* )?must be"):
+            TrainConfig().replaced({name: value})
+
+
+FLAT_FLAGS = (  # the command line before the phases were nested, which must keep working
+    "preset pedestrian observe-motion seed seeds-per-variant hidden base-iterations base-envs "
+    "base-batch base-updates finetune-iterations finetune-groups finetune-fixed-share "
+    "finetune-envs finetune-batch finetune-updates finetune-warmup buffer-size gamma lr lr-end "
+    "finetune-lr finetune-lr-end max-grad-norm double-dqn tau target-update-period n-step "
+    "base-max-hold finetune-max-hold softmax-exploration epsilon-end finetune-epsilon "
+    "reward-scale select-episodes selections eval-episodes suite-episodes chunk-iterations "
+    "checkpoint-every-s").split()
+
+
+def test_every_setting_has_one_flag_and_the_flat_flags_all_remain():
+    flags = [flag(path) for path in SETTINGS]
+    assert len(set(flags)) == len(flags)
+    assert sorted(flags) == sorted(f"--{name}" for name in FLAT_FLAGS)
+    args = build_parser().parse_args(["--finetune-groups", "3", "--lr", "0.01", "--hidden", "8"])
+    cfg = config_from_args(args)
+    assert (cfg.finetune.groups, cfg.base.lr, cfg.hidden) == (3, 0.01, (8,))
+    assert cfg.finetune.lr == TrainConfig().finetune.lr  # --lr is phase 1's alone
+
+
+def test_a_config_json_written_before_the_phases_were_nested_still_resumes(tmp_path):
+    cfg = TrainConfig.quick({"finetune.groups": 3, "base.lr": 1e-3, "seed": 5})
+    flat = {flag(path)[2:].replace("-", "_"): cfg.value(path) for path in SETTINGS}
+    (tmp_path / "config.json").write_text(json.dumps(flat))
+    assert load_config(tmp_path / "config.json") == cfg
+    (tmp_path / "config.json").write_text(json.dumps(dataclasses.asdict(cfg)))
+    assert load_config(tmp_path / "config.json") == cfg  # and today's nested form
+
+
+def test_a_config_json_with_an_unknown_or_missing_setting_is_named(tmp_path):
+    data = dataclasses.asdict(TrainConfig())
+    data["finetune"]["heads"] = 4
+    del data["base"]["batch"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"unknown: finetune\.heads; missing: base\.batch"):
+        load_config(tmp_path / "config.json")
 
 
 # Item 8: one-line refusals for --out and for edited or cut files on --resume.
@@ -218,7 +257,7 @@ def test_out_that_is_a_non_empty_folder_without_a_run_is_refused(tmp_path, cli):
 
 @pytest.mark.parametrize("edit, needle", [
     (lambda text: text[: len(text) // 2], "unreadable"),
-    (lambda text: text.replace('"lr": 0.0005', '"lr": "fast"'), "lr must be"),
+    (lambda text: text.replace('"lr": 0.0005', '"lr": "fast"'), "base.lr (--lr) must be"),
     (lambda text: text.replace('"gamma": 0.995', '"gamma": 7'), "gamma must be in (0, 1]"),
     (lambda text: text.replace('"seed": 0', '"sead": 0'), "unknown: sead; missing: seed"),
     (lambda text: "[1, 2]", "holds no configuration"),

@@ -1,16 +1,25 @@
 """The zoo run's typed configuration: ``TrainConfig`` (what a run depends on, checked field by
-field), the per-phase ``LearnerConfig`` it derives, and a saved run's ``config.json``. No JAX
-imported here, so ``jaxcross.train`` can set XLA flags before JAX starts; the command line built
-from these fields is ``jaxcross.train``'s."""
+field) with its two phases nested (``PhaseConfig``, ``FinetuneConfig``), the ``LearnerConfig``
+each phase derives, and a saved run's ``config.json``.
+
+Every setting has a dotted path (``"gamma"``, ``"base.iterations"``, ``"finetune.groups"``) and
+one command-line flag (``flag``: ``--gamma``, ``--base-iterations``, ``--finetune-groups``);
+``SETTINGS`` lists them all, which is what the command line, ``--resume``'s comparison and the
+range checks go through. No JAX imported here, so ``jaxcross.train`` can set XLA flags before
+JAX starts; the command line built from these settings is ``jaxcross.train``'s."""
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import inspect
 import json
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, NamedTuple
 
 
 def use_all_cores(max_devices: int = 8) -> None:
@@ -27,10 +36,10 @@ def use_all_cores(max_devices: int = 8) -> None:
 class LearnerConfig:
     """The DQN settings of one training phase, shared by every model in it: what
     ``jaxcross.learn.trainer`` and ``jaxcross.learn.relabel`` run on. A zoo run derives one per
-    phase from its ``TrainConfig`` (``TrainConfig.base``, ``TrainConfig.finetune``); a field
-    means what the ``TrainConfig`` field of the same name says (``base_``/``finetune_``
-    prefixed where the phases differ: ``batch_size`` is ``base_batch``, ``max_hold``
-    ``base_max_hold``, ...), so only the settings a run derives are described here."""
+    phase from its ``TrainConfig`` (``TrainConfig.base_learner``, ``.finetune_learner``); a
+    field means what the ``TrainConfig`` or ``PhaseConfig`` setting of the same name says
+    (``batch_size`` is the phase's ``batch``, ``envs_per_model`` its ``envs``, ...), so only the
+    settings a run derives are described here."""
 
     hidden: tuple[int, ...] = (64, 64)
     envs_per_model: int = 16
@@ -72,6 +81,53 @@ class LearnerConfig:
 
 
 @dataclass(frozen=True)
+class PhaseConfig:
+    """The settings each training phase has its own value of (``TrainConfig.base``,
+    ``TrainConfig.finetune``)."""
+
+    iterations: int
+    """Iterations of the phase (each: every env steps once, then the gradient updates)."""
+    envs: int
+    """Parallel envs per model (phase 2: per group of heads, each env driving with one head,
+    drawn per episode)."""
+    batch: int
+    """Minibatch size."""
+    updates: int
+    """Gradient updates per iteration (replay ratio = updates / envs)."""
+    lr: float
+    """Adam learning rate at the start of the phase (it decays linearly to lr_end). Phase 2's
+    is lower: a fresh Adam moves every weight by about the learning rate per step whatever the
+    gradient."""
+    lr_end: float
+    """Learning rate at the end of the phase."""
+    max_hold: int
+    """Exploration repeats each random action for a log-uniform 1..N steps (ε-z-greedy); 1 =
+    plain ε-greedy. Long straight drives find the fixed reward's sparse goal in phase 1, and in
+    phase 2 risky exploratory drives keep collisions in the fresh buffers, so fine-tuning does
+    not forget why the base model avoids the pedestrian."""
+
+
+@dataclass(frozen=True)
+class FinetuneConfig(PhaseConfig):
+    """Phase 2's settings: those of every phase, and how the variants share networks."""
+
+    groups: int = 2
+    """Phase 2 trains the variants as heads of multi-head networks, one shared torso per group
+    (variants split evenly, in grid order); every transition of a group trains all its heads,
+    each on its own reward. Groups are the axis sharded over devices."""
+    fixed_share: float = 0.25
+    """Share of its group's episodes that the fixed-reward head drives (the shaped heads split
+    the rest): its greedy driving differs from theirs, and learning from their data alone
+    leaves the states it reaches unvisited."""
+    warmup: int = 1_000
+    """Iterations of data collection before the first update. A fresh buffer that holds only
+    the first steps of episodes makes the network forget the crossing."""
+    epsilon: float = 0.02
+    """ε at the start of phase 2, decaying to epsilon_end over its first 20% (the original kept
+    0.05)."""
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything a zoo run depends on. Defaults train the full, good zoo on a 2-core CPU."""
 
@@ -92,46 +148,18 @@ class TrainConfig:
     """Independent fine-tuning seeds per variant in phase 2 (names get a "#sK" suffix, K ≥ 1)."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden layer widths of the Q-network MLP (the original: 64, 64)."""
-    base_iterations: int = 150_000
-    """Phase 1 iterations (each: every env steps once, then the gradient updates)."""
-    base_envs: int = 16
-    """Parallel envs per model in phase 1."""
-    base_batch: int = 256
-    """Minibatch size in phase 1."""
-    base_updates: int = 2
-    """Gradient updates per iteration in phase 1 (replay ratio = updates / envs)."""
-    finetune_iterations: int = 40_000
-    """Phase 2 iterations."""
-    finetune_groups: int = 2
-    """Phase 2 trains the variants as heads of multi-head networks, one shared torso per group
-    (variants split evenly, in grid order); every transition of a group trains all its heads,
-    each on its own reward. Groups are the axis sharded over devices."""
-    finetune_fixed_share: float = 0.25
-    """Share of its group's phase-2 episodes that the fixed-reward head drives (the shaped
-    heads split the rest): its greedy driving differs from theirs, and learning from their
-    data alone leaves the states it reaches unvisited."""
-    finetune_envs: int = 64
-    """Parallel envs per group in phase 2 (each env drives with one head, drawn per episode)."""
-    finetune_batch: int = 256
-    """Minibatch size in phase 2."""
-    finetune_updates: int = 1
-    """Gradient updates per iteration in phase 2."""
-    finetune_warmup: int = 1_000
-    """Phase 2 iterations of data collection before the first update. A fresh buffer that
-    holds only the first steps of episodes makes the network forget the crossing."""
+    base: PhaseConfig = PhaseConfig(iterations=150_000, envs=16, batch=256, updates=2, lr=5e-4,
+                                    lr_end=5e-5, max_hold=100)
+    """Phase 1: the base shaped model and the fixed model, from scratch (ε decays from 1.0
+    over its first 20%)."""
+    finetune: FinetuneConfig = FinetuneConfig(iterations=40_000, envs=64, batch=256, updates=1,
+                                              lr=2e-4, lr_end=2e-5, max_hold=100)
+    """Phase 2: every variant fine-tuned from the base model, as a head of a multi-head network
+    per group."""
     buffer_size: int = 131_072
     """Replay capacity per model (each phase starts with fresh, empty buffers)."""
     gamma: float = 0.995
     """Discount factor."""
-    lr: float = 5e-4
-    """Adam learning rate at the start of each phase (decays linearly to lr_end)."""
-    lr_end: float = 5e-5
-    """Learning rate at the end of each phase."""
-    finetune_lr: float = 2e-4
-    """Starting learning rate of phase 2 (lower than phase 1's: a fresh Adam moves every weight
-    by about the learning rate per step whatever the gradient)."""
-    finetune_lr_end: float = 2e-5
-    """Learning rate at the end of phase 2."""
     max_grad_norm: float = 10.0
     """Global gradient-norm clip."""
     double_dqn: bool = True
@@ -142,18 +170,10 @@ class TrainConfig:
     """Gradient updates between target-network updates."""
     n_step: int = 5
     """n-step returns for the TD target (1 = plain one-step DQN)."""
-    base_max_hold: int = 100
-    """Phase 1 exploration repeats each random action for a log-uniform 1..N steps (ε-z-greedy);
-    1 = plain ε-greedy. Long straight drives find the fixed reward's sparse goal."""
-    finetune_max_hold: int = 100
-    """The same for phase 2: risky exploratory drives keep collisions in the fresh buffers, so
-    fine-tuning does not forget why the base model avoids the pedestrian."""
     softmax_exploration: bool = False
     """The original's exploration: ε-uniform, else sample softmax(Q) over valid actions."""
     epsilon_end: float = 0.005
-    """Final ε of phase 1 (ε decays from 1.0 over the first 20% of it)."""
-    finetune_epsilon: float = 0.02
-    """ε of phase 2, decaying to epsilon_end over its first 20% (the original kept 0.05)."""
+    """Final ε of both phases."""
     reward_scale: float = 0.01
     """Rewards are multiplied by this for learning (the optimal policy is unchanged)."""
     select_episodes: int = 192
@@ -184,45 +204,140 @@ class TrainConfig:
         _check_ranges(self)
 
     @property
-    def base(self) -> LearnerConfig:
+    def base_learner(self) -> LearnerConfig:
         """Phase 1's learner: the base shaped model and the fixed model, from scratch."""
-        return LearnerConfig(
-            **self._learning(self.base_iterations), envs_per_model=self.base_envs,
-            batch_size=self.base_batch, updates_per_iteration=self.base_updates, lr=self.lr,
-            lr_end=self.lr_end, epsilon_start=1.0, max_hold=self.base_max_hold,
-            learning_starts=4 * self.base_batch)
+        return self._learner(self.base, epsilon_start=1.0, learning_starts=4 * self.base.batch)
 
     @property
-    def finetune(self) -> LearnerConfig:
+    def finetune_learner(self) -> LearnerConfig:
         """Phase 2's learner: every variant a head of a multi-head network per group."""
-        return LearnerConfig(
-            **self._learning(self.finetune_iterations), envs_per_model=self.finetune_envs,
-            batch_size=self.finetune_batch, updates_per_iteration=self.finetune_updates,
-            lr=self.finetune_lr, lr_end=self.finetune_lr_end,
-            epsilon_start=self.finetune_epsilon, max_hold=self.finetune_max_hold,
-            learning_starts=max(self.finetune_batch, self.finetune_warmup * self.finetune_envs))
+        ft = self.finetune
+        return self._learner(ft, epsilon_start=ft.epsilon,
+                             learning_starts=max(ft.batch, ft.warmup * ft.envs))
 
-    def _learning(self, iterations: int) -> dict:
-        """The learner settings both phases share."""
-        return dict(hidden=tuple(self.hidden), gamma=self.gamma, buffer_size=self.buffer_size,
-                    max_grad_norm=self.max_grad_norm, double_dqn=self.double_dqn, tau=self.tau,
-                    target_update_period=self.target_update_period,
-                    softmax_exploration=self.softmax_exploration,
-                    reward_scale=self.reward_scale, n_step=self.n_step,
-                    epsilon_end=self.epsilon_end, iterations=iterations,
-                    chunk_iterations=min(self.chunk_iterations, iterations))
+    def _learner(self, phase: PhaseConfig, **own) -> LearnerConfig:
+        return LearnerConfig(
+            hidden=tuple(self.hidden), gamma=self.gamma, buffer_size=self.buffer_size,
+            max_grad_norm=self.max_grad_norm, double_dqn=self.double_dqn, tau=self.tau,
+            target_update_period=self.target_update_period,
+            softmax_exploration=self.softmax_exploration, reward_scale=self.reward_scale,
+            n_step=self.n_step, epsilon_end=self.epsilon_end, iterations=phase.iterations,
+            chunk_iterations=min(self.chunk_iterations, phase.iterations),
+            envs_per_model=phase.envs, batch_size=phase.batch,
+            updates_per_iteration=phase.updates, lr=phase.lr, lr_end=phase.lr_end,
+            max_hold=phase.max_hold, **own)
+
+    def value(self, path: str):
+        """The setting at a dotted path, e.g. ``cfg.value("base.iterations")``."""
+        obj = self
+        for part in path.split("."):
+            obj = getattr(obj, part)
+        return obj
+
+    def replaced(self, values: Mapping[str, Any]) -> TrainConfig:
+        """A copy with the settings at the dotted paths of ``values`` changed (and checked)."""
+        unknown = sorted(set(values) - set(SETTINGS))
+        if unknown:
+            raise ValueError(f"unknown setting(s): {', '.join(unknown)}")
+        nested: dict[str, dict] = {}
+        top = {}
+        for path, v in values.items():
+            phase, _, name = path.rpartition(".")
+            (nested.setdefault(phase, {}) if phase else top)[name] = v
+        for phase, changes in nested.items():
+            top[phase] = dataclasses.replace(getattr(self, phase), **changes)
+        return dataclasses.replace(self, **top)
 
     @classmethod
-    def quick(cls, **overrides) -> TrainConfig:
-        """A smoke-test budget: the whole pipeline in about a minute."""
-        return cls(**{**QUICK, **overrides})
+    def quick(cls, values: Mapping[str, Any] | None = None) -> TrainConfig:
+        """A smoke-test budget (``QUICK``) with ``values`` on top: the pipeline in minutes."""
+        return cls().replaced({**QUICK, **(values or {})})
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> TrainConfig:
+        """The configuration ``dataclasses.asdict`` wrote (a run's ``config.json``); ValueError
+        naming what is unknown, missing or refused."""
+        missing = [p for p in SETTINGS if _lookup(data, p) is _MISSING]
+        unknown = sorted(set(_paths(data)) - set(SETTINGS))
+        if unknown or missing:
+            raise ValueError(f"not a configuration of this jaxcross version (unknown: "
+                             f"{', '.join(unknown) or 'none'}; missing: "
+                             f"{', '.join(missing) or 'none'})")
+        values = {p: _lookup(data, p) for p in SETTINGS}
+        if isinstance(values["hidden"], list):
+            values["hidden"] = tuple(values["hidden"])
+        return cls().replaced(values)
 
 
-QUICK = dict(base_iterations=3_000, finetune_iterations=1_000, finetune_envs=16,
-             finetune_warmup=100,
-             buffer_size=8_192, eval_episodes=50, suite_episodes=10,
-             chunk_iterations=250,
-             select_episodes=8, selections=2)
+class Setting(NamedTuple):
+    """One leaf of the configuration."""
+
+    path: str  # "gamma", "base.iterations"
+    type: str  # the annotation: "int", "float", "bool", "str" or "tuple[int, ...]"
+    default: Any
+    doc: str
+
+
+def _docs(cls) -> dict[str, str]:
+    """Attribute docstrings of a dataclass and its bases (the string literal after a field)."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__[:-1]):
+        body = ast.parse(inspect.getsource(klass)).body[0].body
+        for node, nxt in zip(body, body[1:], strict=False):
+            if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(
+                    nxt.value, ast.Constant):
+                docs[node.target.id] = nxt.value.value
+    return docs
+
+
+def _settings(cls, prefix: str = "", defaults=None) -> dict[str, Setting]:
+    """The leaves of a config dataclass, with the defaults of its fields (or of ``defaults``,
+    the nested phase's default instance)."""
+    docs, out = _docs(cls), {}
+    for f in dataclasses.fields(cls):
+        value = f.default if defaults is None else getattr(defaults, f.name)
+        if dataclasses.is_dataclass(value):
+            out.update(_settings(type(value), prefix + f.name + ".", value))
+        else:
+            out[prefix + f.name] = Setting(prefix + f.name, f.type, value, docs.get(f.name, ""))
+    return out
+
+
+def flag(path: str) -> str:
+    """The command-line flag of a setting: ``--base-iterations`` for ``base.iterations``;
+    phase 1's learning rates keep the flags they had before the phases were nested."""
+    return _FLAGS.get(path) or "--" + path.replace(".", "-").replace("_", "-")
+
+
+def named(path: str) -> str:
+    """A setting as an error names it: its path, and its flag where the path does not spell
+    it (``gamma``, but ``base.lr (--lr)``)."""
+    return path if flag(path) == "--" + path.replace("_", "-") else f"{path} ({flag(path)})"
+
+
+_FLAGS = {"base.lr": "--lr", "base.lr_end": "--lr-end"}
+_MISSING = object()
+
+
+def _lookup(data: Mapping, path: str):
+    for part in path.split("."):
+        if not isinstance(data, Mapping) or part not in data:
+            return _MISSING
+        data = data[part]
+    return data
+
+
+def _paths(data: Mapping, prefix: str = "") -> list[str]:
+    out = []
+    for key, v in data.items():
+        nested = isinstance(v, Mapping) and prefix + key in _PHASES
+        out += _paths(v, prefix + key + ".") if nested else [prefix + str(key)]
+    return out
+
+
+QUICK = {"base.iterations": 3_000, "finetune.iterations": 1_000, "finetune.envs": 16,
+         "finetune.warmup": 100, "buffer_size": 8_192, "eval_episodes": 50,
+         "suite_episodes": 10, "chunk_iterations": 250, "select_episodes": 8, "selections": 2}
 """What ``--quick`` (``TrainConfig.quick``) changes."""
 
 _AT_LEAST_1 = (lambda v: v >= 1, "at least 1")
@@ -230,43 +345,46 @@ _AT_LEAST_0 = (lambda v: v >= 0, "at least 0")
 _POSITIVE = (lambda v: v > 0, "> 0")
 _PROBABILITY = (lambda v: 0 <= v <= 1, "in [0, 1]")
 _RATE = (lambda v: 0 < v <= 1, "in (0, 1]")
+_PHASE = {"iterations": _AT_LEAST_1, "envs": _AT_LEAST_1, "batch": _AT_LEAST_1,
+          "updates": _AT_LEAST_1, "lr": _POSITIVE, "lr_end": _AT_LEAST_0,
+          "max_hold": _AT_LEAST_1}
 RANGES = {
     "seed": (lambda v: 0 <= v < 2**31, "in [0, 2**31)"),
     "seeds_per_variant": _AT_LEAST_1,
     "hidden": (lambda v: len(v) >= 1 and min(v) >= 1, "one or more widths, each at least 1"),
-    "base_iterations": _AT_LEAST_1, "base_envs": _AT_LEAST_1, "base_batch": _AT_LEAST_1,
-    "base_updates": _AT_LEAST_1,
-    "finetune_iterations": _AT_LEAST_1, "finetune_groups": _AT_LEAST_1,
-    "finetune_fixed_share": (lambda v: 0 <= v < 1, "in [0, 1)"),
-    "finetune_envs": _AT_LEAST_1, "finetune_batch": _AT_LEAST_1, "finetune_updates": _AT_LEAST_1,
-    "finetune_warmup": _AT_LEAST_0, "buffer_size": _AT_LEAST_1,
-    "gamma": _RATE, "lr": _POSITIVE, "lr_end": _AT_LEAST_0, "finetune_lr": _POSITIVE,
-    "finetune_lr_end": _AT_LEAST_0, "max_grad_norm": _POSITIVE, "tau": _RATE,
+    **{f"base.{k}": v for k, v in _PHASE.items()},
+    **{f"finetune.{k}": v for k, v in _PHASE.items()},
+    "finetune.groups": _AT_LEAST_1, "finetune.fixed_share": (lambda v: 0 <= v < 1, "in [0, 1)"),
+    "finetune.warmup": _AT_LEAST_0, "finetune.epsilon": _PROBABILITY,
+    "buffer_size": _AT_LEAST_1, "gamma": _RATE, "max_grad_norm": _POSITIVE, "tau": _RATE,
     "target_update_period": _AT_LEAST_1, "n_step": _AT_LEAST_1,
-    "base_max_hold": _AT_LEAST_1, "finetune_max_hold": _AT_LEAST_1,
-    "epsilon_end": _PROBABILITY, "finetune_epsilon": _PROBABILITY, "reward_scale": _POSITIVE,
+    "epsilon_end": _PROBABILITY, "reward_scale": _POSITIVE,
     "select_episodes": _AT_LEAST_0, "selections": _AT_LEAST_1, "eval_episodes": _AT_LEAST_1,
     "suite_episodes": _AT_LEAST_0, "chunk_iterations": _AT_LEAST_1,
     "checkpoint_every_s": _AT_LEAST_0,
 }
-"""The allowed values of every numeric field of TrainConfig: (test, what it reads as)."""
+"""The allowed values of every numeric setting: (test, what it reads as)."""
 
 
 def _check_types(cfg: TrainConfig) -> None:
-    """Every field has its declared type (a hand-edited config.json can hold anything); ints
+    """Every setting has its declared type (a hand-edited config.json can hold anything); ints
     are accepted for floats, and every float is finite."""
-    for f in dataclasses.fields(cfg):
-        value = getattr(cfg, f.name)
-        if f.type == "tuple[int, ...]":
+    for phase, kind in (("base", PhaseConfig), ("finetune", FinetuneConfig)):
+        if type(getattr(cfg, phase)) is not kind:
+            raise ValueError(f"{phase} must be a {kind.__name__}, got "
+                             f"{getattr(cfg, phase)!r}")
+    for path, setting in SETTINGS.items():
+        value = cfg.value(path)
+        if setting.type == "tuple[int, ...]":
             ok = isinstance(value, tuple) and all(_is_int(v) for v in value)
-        elif f.type == "int":
+        elif setting.type == "int":
             ok = _is_int(value)
-        elif f.type == "float":
+        elif setting.type == "float":
             ok = (_is_int(value) or isinstance(value, float)) and math.isfinite(value)
         else:
-            ok = isinstance(value, {"bool": bool, "str": str}[f.type])
+            ok = isinstance(value, {"bool": bool, "str": str}[setting.type])
         if not ok:
-            raise ValueError(f"{f.name} must be {_TYPE_NAMES[f.type]}, got {value!r}")
+            raise ValueError(f"{named(path)} must be {_TYPE_NAMES[setting.type]}, got {value!r}")
 
 
 _TYPE_NAMES = {"int": "an integer", "float": "a finite number", "bool": "true or false",
@@ -278,24 +396,25 @@ def _is_int(value) -> bool:
 
 
 def _check_ranges(cfg: TrainConfig) -> None:
-    """Every numeric field in its range (RANGES), then the constraints between fields that the
-    trainer would otherwise only hit after the run folder is written."""
-    for name, (ok, allowed) in RANGES.items():
-        if not ok(getattr(cfg, name)):
-            raise ValueError(f"{name} must be {allowed}, got {shown(getattr(cfg, name))}")
-    for envs in ("base_envs", "finetune_envs"):
-        if cfg.buffer_size % getattr(cfg, envs):
-            raise ValueError(f"buffer_size ({cfg.buffer_size}) must be a multiple of {envs} "
-                             f"({getattr(cfg, envs)})")
-    rows = cfg.buffer_size // max(cfg.base_envs, cfg.finetune_envs)
+    """Every numeric setting in its range (RANGES), then the constraints between settings that
+    the trainer would otherwise only hit after the run folder is written."""
+    for path, (ok, allowed) in RANGES.items():
+        if not ok(cfg.value(path)):
+            raise ValueError(f"{named(path)} must be {allowed}, got {shown(cfg.value(path))}")
+    for phase in ("base", "finetune"):
+        envs = getattr(cfg, phase).envs
+        if cfg.buffer_size % envs:
+            raise ValueError(f"buffer_size ({cfg.buffer_size}) must be a multiple of "
+                             f"{phase}.envs ({envs})")
+    rows = cfg.buffer_size // max(cfg.base.envs, cfg.finetune.envs)
     if cfg.n_step > rows:
         raise ValueError(f"n_step must be at most buffer_size / envs = {rows}, got {cfg.n_step}")
     from jaxcross.core.presets import THETAS
 
     heads = len(THETAS) ** 3 * cfg.seeds_per_variant + 1
-    if cfg.finetune_groups > heads:
-        raise ValueError(f"finetune_groups must be at most the {heads} phase-2 heads, got "
-                         f"{cfg.finetune_groups}")
+    if cfg.finetune.groups > heads:
+        raise ValueError(f"finetune.groups must be at most the {heads} phase-2 heads, got "
+                         f"{cfg.finetune.groups}")
 
 
 def shown(value) -> str:
@@ -316,16 +435,25 @@ def load_config(path: Path) -> TrainConfig:
         raise ValueError(f"{path} is unreadable ({err})") from None
     if not isinstance(data, dict):
         raise ValueError(f"{path} holds no configuration (a JSON object)")
-    names = [f.name for f in dataclasses.fields(TrainConfig)]
-    unknown = sorted(set(data) - set(names))
-    missing = [n for n in names if n not in data]
-    if unknown or missing:
-        raise ValueError(f"{path} is not a configuration of this jaxcross version "
-                         f"(unknown: {', '.join(unknown) or 'none'}; "
-                         f"missing: {', '.join(missing) or 'none'})")
-    if isinstance(data["hidden"], list):
-        data["hidden"] = tuple(data["hidden"])
     try:
-        return TrainConfig(**data)
+        return TrainConfig.from_dict(_nested(data))
     except ValueError as err:
         raise ValueError(f"{path}: {err}") from None
+
+
+def _nested(data: dict) -> dict:
+    """A config.json written before the phases were nested (every setting at the top, named
+    as its flag: ``base_iterations``, ``lr``) in today's nested form; others as they are."""
+    legacy = {flag(p)[2:].replace("-", "_"): p for p in SETTINGS}
+    if "base" in data or not set(data) & {k for k, p in legacy.items() if "." in p}:
+        return data
+    out: dict = {}
+    for key, v in data.items():
+        phase, _, name = legacy.get(key, key).rpartition(".")
+        (out.setdefault(phase, {}) if phase else out)[name] = v
+    return out
+
+
+SETTINGS: dict[str, Setting] = _settings(TrainConfig)
+"""Every setting of a run by its dotted path, in declaration order."""
+_PHASES = {f.name for f in dataclasses.fields(TrainConfig) if dataclasses.is_dataclass(f.default)}

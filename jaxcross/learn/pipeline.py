@@ -117,7 +117,7 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     """Phase 2's stacked groups, all started from ``base_online``: the head specs padded to a
     multiple of the (device-padded) group count and split evenly in order. Returns the groups,
     their params [G, H] and the flat params [G·H] (what selection scores them in)."""
-    groups = sharding.pad_to_devices(cfg.finetune_groups, len(jax.devices()))
+    groups = sharding.pad_to_devices(cfg.finetune.groups, len(jax.devices()))
     specs = _padded(head_specs, groups)
     heads = len(specs) // groups
     flat = _params(specs, cfg)
@@ -125,7 +125,7 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     start = relabel.heads_from_net(jax.tree.map(jax.numpy.asarray, base_online), heads)
     start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
     group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
-    drive = drive_logits(specs, len(head_specs), cfg.finetune_fixed_share, groups)
+    drive = drive_logits(specs, len(head_specs), cfg.finetune.fixed_share, groups)
     init = lambda *rows: relabel.init_groups(*rows[:2], ft_cfg, *rows[2:])  # noqa: E731
     models = sharding.build_sharded(init, (_keys(cfg.seed, 2, group_specs), params, start,
                                           drive), sharding.model_mesh())
@@ -179,7 +179,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
                   progress=progress, selections=cfg.selections)
 
     # Phase 1: base shaped + fixed, from scratch.
-    base_cfg = cfg.base
+    base_cfg = cfg.base_learner
     specs = _padded(base_specs)
     params = _params(specs, cfg)
     models = sharding.build_sharded(lambda k, p: trainer.init_models(k, p, base_cfg),
@@ -194,7 +194,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     # Phase 2: every variant a head of a multi-head net started from the base weights, every
     # transition relabelled with every head's reward (jaxcross.learn.relabel); one more head learns
     # the fixed reward on the shared torso.
-    ft_cfg = cfg.finetune
+    ft_cfg = cfg.finetune_learner
     head_specs = [*variant_specs, ModelSpec(FIXED_HEAD, "fixed", (0, 0, 0))]
     models, params, flat = head_groups(cfg, ft_cfg, head_specs, base_online)
     select = _selector(cfg, flat)
