@@ -8,12 +8,39 @@ the lab session's own format (``experiment.storage``)."""
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import numpy as np
 
 from experiment.session import LINEAR, TrialPlan, cap_steps
 
 OUTCOME_CODES = ("goal", "collision", "timeout", "timeout")  # 3: the recording ran out
 CHUNK = 64  # env steps per jitted call; the batch stops after the chunk in which all rows end
+
+
+class Row(NamedTuple):
+    """What drives one row's trial."""
+
+    layers: tuple  # the zoo model's (weight, bias) per layer
+    params: Any  # its EnvParams, with the row's walker style
+    drive: Any  # int32[longest]: the human recording's actions (a zoo row ignores them)
+    drive_length: Any  # int32: how many of them there are
+
+
+class Trial(NamedTuple):
+    """The carry of one row's trial."""
+
+    play: Any  # jaxcross.learn.rollout.Play
+    outcome: Any  # int32: an index of OUTCOME_CODES (2 until the trial ends)
+
+
+class Record(NamedTuple):
+    """What a row's trajectory keeps of each step."""
+
+    car: Any  # the car's [left, top]
+    ped: Any  # the pedestrian's [left, top, present]
+    action: Any  # the action taken
+    live: Any  # bool: the step belongs to the trial
 
 
 class BatchRunner:
@@ -82,40 +109,39 @@ class BatchRunner:
             params = params.replace(walker_low=rows, walker_high=rows)  # = walker_params(.)
             state = env.initial_state(d, jnp.asarray(env.KEYBOARD_SPAWN), params,
                                       kind=WALKER_PED, walker=w)
-            carry = (rollout.start(state), jnp.array(2, jnp.int32))
-            return layers, params, drive_table[di], drive_lengths[di], carry
+            trial = Trial(rollout.start(state), jnp.array(2, jnp.int32))
+            return Row(layers, params, drive_table[di], drive_lengths[di]), trial
 
         return jax.vmap(one)(model_idx, param_idx, direction, drive_idx, style)
 
-    def _run_chunk(self, rows, carry, t0, use_rec, draws, shift, scale):
-        """``CHUNK`` env steps of every row from step ``t0``: (carry, per-step records)."""
+    def _run_chunk(self, rows: Row, trial: Trial, t0, use_rec, draws, shift, scale):
+        """``CHUNK`` env steps of every row from step ``t0``: (Trial, per-step Record)."""
         import jax
         import jax.numpy as jnp
 
         from jaxcross.learn import rollout
 
-        def one(row, carry, rec_on, dr):
-            layers, params, rec, rec_len = row
-
-            def body(carry, t):
-                play, outcome = carry
-                action = jnp.where(rec_on, rec[jnp.minimum(t, rec.shape[0] - 1)],
-                                   rollout.greedy_action(layers, shift, scale, play.obs))
-                out_of_drive = rec_on & (t >= rec_len)
+        def one(row: Row, trial: Trial, rec_on, dr):
+            def body(trial: Trial, t):
+                play = trial.play
+                recorded = row.drive[jnp.minimum(t, row.drive.shape[0] - 1)]
+                action = jnp.where(rec_on, recorded,
+                                   rollout.greedy_action(row.layers, shift, scale, play.obs))
+                out_of_drive = rec_on & (t >= row.drive_length)
                 step = rollout.play_step(play, action, dr[jnp.minimum(t, dr.shape[0] - 1)],
-                                         params, stop=out_of_drive)
+                                         row.params, stop=out_of_drive)
                 info = step.info
                 code = jnp.where(info["collision"], 1, jnp.where(info["goal"], 0, 2))
                 ended = step.live & step.after.done
                 outcome = jnp.where(ended, code,
-                                    jnp.where(~play.done & out_of_drive, 3, outcome))
+                                    jnp.where(~play.done & out_of_drive, 3, trial.outcome))
                 features = step.after.obs.features  # the held obs only where not live
-                return (step.after, outcome), (features[:2], features[8:11], info["action"],
-                                               step.live)
+                return Trial(step.after, outcome), Record(features[:2], features[8:11],
+                                                          info["action"], step.live)
 
-            return jax.lax.scan(body, carry, t0 + jnp.arange(CHUNK))
+            return jax.lax.scan(body, trial, t0 + jnp.arange(CHUNK))
 
-        return jax.vmap(one)(rows, carry, use_rec, draws)
+        return jax.vmap(one)(rows, trial, use_rec, draws)
 
     def run(self, plans: list[TrialPlan | None], styles: np.ndarray, draws: np.ndarray
             ) -> list[dict | None]:
@@ -151,19 +177,19 @@ class BatchRunner:
                 draws.shape[2] != PED_DRAWS:
             raise ValueError(f"draws must have shape ({n}, >= {self.horizon}, {PED_DRAWS}), "
                              f"got {draws.shape}")
-        rows = self._prepare(self.weights, self.params, self.drive_table, self.drive_lengths,
-                             model_idx, param_idx, direction, drive_idx, styles)
-        *rows, carry = rows
+        rows, trial = self._prepare(self.weights, self.params, self.drive_table,
+                                    self.drive_lengths, model_idx, param_idx, direction,
+                                    drive_idx, styles)
         pieces = []
         for t0 in range(0, self.horizon, CHUNK):  # stop early once every row has ended
-            carry, ys = self._chunk(tuple(rows), carry, np.int32(t0), use_rec, draws,
-                                    self.shift, self.scale)
-            pieces.append(ys)
-            if bool(np.all(np.asarray(carry[0].done))):
+            trial, record = self._chunk(rows, trial, np.int32(t0), use_rec, draws, self.shift,
+                                        self.scale)
+            pieces.append(record)
+            if bool(np.all(np.asarray(trial.play.done))):
                 break
         car, ped, actions, live = (np.concatenate([np.asarray(p[k]) for p in pieces], axis=1)
-                                   for k in range(4))
-        outcome = np.asarray(carry[1])
+                                   for k in range(len(Record._fields)))
+        outcome = np.asarray(trial.outcome)
         results: list[dict | None] = []
         for i, plan in enumerate(plans):
             if plan is None:

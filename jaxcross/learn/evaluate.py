@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -95,6 +96,13 @@ def _initial_acc(dtype, variants: int | None):
     return jax.tree.map(jnp.asarray, acc)
 
 
+class Episode(NamedTuple):
+    """The carry of one evaluated episode."""
+
+    play: rollout.Play
+    acc: dict  # the per-episode accumulators (``_initial_acc``)
+
+
 def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int,
              variant_reward: Callable | None = None, variants=None):
     """One model: greedy play on every episode of both directions; per-episode accumulators
@@ -109,8 +117,8 @@ def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int
         state = initial_state_with_draws(direction, spawn_draws, params)
         dtype = state.ped.dtype
 
-        def body(carry):
-            play, acc = carry
+        def body(episode: Episode) -> Episode:
+            play, acc = episode.play, episode.acc
             action = rollout.greedy_action(layers, shift, scale, play.obs)
             step = rollout.play_step(play, action, step_draws[play.t], params)
             state, walked, state2, info, live = (step.before, step.walked, step.after.state,
@@ -157,11 +165,11 @@ def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int
                                              direction=state.direction)
                 new["variant_returns"] = acc["variant_returns"] + jnp.where(
                     live, per_variant, 0.0)
-            return step.after, new
+            return Episode(step.after, new)
 
-        running = lambda c: (c[0].t < horizon) & ~c[0].done  # noqa: E731
-        carry = (rollout.start(state), _initial_acc(dtype, n_variants))
-        return jax.lax.while_loop(running, body, carry)[1]
+        running = lambda e: (e.play.t < horizon) & ~e.play.done  # noqa: E731
+        start = Episode(rollout.start(state), _initial_acc(dtype, n_variants))
+        return jax.lax.while_loop(running, body, start).acc
 
     per_episode = jax.vmap(run, in_axes=(None, 0, 0))
     return jax.vmap(per_episode, in_axes=(0, 0, 0))(jnp.arange(2), spawn, steps)
