@@ -62,6 +62,7 @@ def _loads_jax(module: str) -> bool:
 def test_the_experiment_the_zoo_and_the_spec_load_without_jax():
     for module in ("experiment.session", "experiment.design", "experiment.trials",
                    "experiment.participants", "jaxcross.zoo", "jaxcross.zoo.cli", "jaxcross.spec",
-                   "jaxcross.io", "jaxcross.paths", "jaxcross.learn.config"):
+                   "jaxcross.io", "jaxcross.paths", "jaxcross.learn.config",
+                   "jaxcross.learn.settings"):
         assert not _loads_jax(module), f"import {module} loads jax"
     assert _loads_jax("jaxcross.core.presets")  # the check sees jax where it is loaded

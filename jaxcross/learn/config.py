@@ -5,21 +5,21 @@ each phase derives, and a saved run's ``config.json``.
 Every setting has a dotted path (``"gamma"``, ``"base.iterations"``, ``"finetune.groups"``) and
 one command-line flag (``flag``: ``--gamma``, ``--base-iterations``, ``--finetune-groups``);
 ``SETTINGS`` lists them all, which is what the command line, ``--resume``'s comparison and the
-range checks go through. No JAX imported here, so ``jaxcross.train`` can set XLA flags before
+range checks go through (the generic machinery over nested dataclasses is
+``jaxcross.learn.settings``). No JAX imported here, so ``jaxcross.train`` can set XLA flags before
 JAX starts; the command line built from these settings is ``jaxcross.train``'s."""
 
 from __future__ import annotations
 
-import ast
 import dataclasses
-import inspect
 import json
-import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
+
+from jaxcross.learn.settings import MISSING, Setting, leaves, lookup, paths, shown, type_wanted
 
 
 def use_all_cores(max_devices: int = 8) -> None:
@@ -257,50 +257,16 @@ class TrainConfig:
     def from_dict(cls, data: Mapping) -> TrainConfig:
         """The configuration ``dataclasses.asdict`` wrote (a run's ``config.json``); ValueError
         naming what is unknown, missing or refused."""
-        missing = [p for p in SETTINGS if _lookup(data, p) is _MISSING]
-        unknown = sorted(set(_paths(data)) - set(SETTINGS))
+        missing = [p for p in SETTINGS if lookup(data, p) is MISSING]
+        unknown = sorted(set(paths(data, _PHASES)) - set(SETTINGS))
         if unknown or missing:
             raise ValueError(f"not a configuration of this jaxcross version (unknown: "
                              f"{', '.join(unknown) or 'none'}; missing: "
                              f"{', '.join(missing) or 'none'})")
-        values = {p: _lookup(data, p) for p in SETTINGS}
+        values = {p: lookup(data, p) for p in SETTINGS}
         if isinstance(values["hidden"], list):
             values["hidden"] = tuple(values["hidden"])
         return cls().replaced(values)
-
-
-class Setting(NamedTuple):
-    """One leaf of the configuration."""
-
-    path: str  # "gamma", "base.iterations"
-    type: str  # the annotation: "int", "float", "bool", "str" or "tuple[int, ...]"
-    default: Any
-    doc: str
-
-
-def _docs(cls) -> dict[str, str]:
-    """Attribute docstrings of a dataclass and its bases (the string literal after a field)."""
-    docs: dict[str, str] = {}
-    for klass in reversed(cls.__mro__[:-1]):
-        body = ast.parse(inspect.getsource(klass)).body[0].body
-        for node, nxt in zip(body, body[1:], strict=False):
-            if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(
-                    nxt.value, ast.Constant):
-                docs[node.target.id] = nxt.value.value
-    return docs
-
-
-def _settings(cls, prefix: str = "", defaults=None) -> dict[str, Setting]:
-    """The leaves of a config dataclass, with the defaults of its fields (or of ``defaults``,
-    the nested phase's default instance)."""
-    docs, out = _docs(cls), {}
-    for f in dataclasses.fields(cls):
-        value = f.default if defaults is None else getattr(defaults, f.name)
-        if dataclasses.is_dataclass(value):
-            out.update(_settings(type(value), prefix + f.name + ".", value))
-        else:
-            out[prefix + f.name] = Setting(prefix + f.name, f.type, value, docs.get(f.name, ""))
-    return out
 
 
 def flag(path: str) -> str:
@@ -316,25 +282,6 @@ def named(path: str) -> str:
 
 
 _FLAGS = {"base.lr": "--lr", "base.lr_end": "--lr-end"}
-_MISSING = object()
-
-
-def _lookup(data: Mapping, path: str):
-    for part in path.split("."):
-        if not isinstance(data, Mapping) or part not in data:
-            return _MISSING
-        data = data[part]
-    return data
-
-
-def _paths(data: Mapping, prefix: str = "") -> list[str]:
-    out = []
-    for key, v in data.items():
-        nested = isinstance(v, Mapping) and prefix + key in _PHASES
-        out += _paths(v, prefix + key + ".") if nested else [prefix + str(key)]
-    return out
-
-
 QUICK = {"base.iterations": 3_000, "finetune.iterations": 1_000, "finetune.envs": 16,
          "finetune.warmup": 100, "buffer_size": 8_192, "eval_episodes": 50,
          "suite_episodes": 10, "chunk_iterations": 250, "select_episodes": 8, "selections": 2}
@@ -374,25 +321,9 @@ def _check_types(cfg: TrainConfig) -> None:
             raise ValueError(f"{phase} must be a {kind.__name__}, got "
                              f"{getattr(cfg, phase)!r}")
     for path, setting in SETTINGS.items():
-        value = cfg.value(path)
-        if setting.type == "tuple[int, ...]":
-            ok = isinstance(value, tuple) and all(_is_int(v) for v in value)
-        elif setting.type == "int":
-            ok = _is_int(value)
-        elif setting.type == "float":
-            ok = (_is_int(value) or isinstance(value, float)) and math.isfinite(value)
-        else:
-            ok = isinstance(value, {"bool": bool, "str": str}[setting.type])
-        if not ok:
-            raise ValueError(f"{named(path)} must be {_TYPE_NAMES[setting.type]}, got {value!r}")
-
-
-_TYPE_NAMES = {"int": "an integer", "float": "a finite number", "bool": "true or false",
-               "str": "a string", "tuple[int, ...]": "a list of integers"}
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
+        wanted = type_wanted(setting.type, cfg.value(path))
+        if wanted:
+            raise ValueError(f"{named(path)} must be {wanted}, got {cfg.value(path)!r}")
 
 
 def _check_ranges(cfg: TrainConfig) -> None:
@@ -415,15 +346,6 @@ def _check_ranges(cfg: TrainConfig) -> None:
     if cfg.finetune.groups > heads:
         raise ValueError(f"finetune.groups must be at most the {heads} phase-2 heads, got "
                          f"{cfg.finetune.groups}")
-
-
-def shown(value) -> str:
-    """A value as it is typed on the command line (hidden widths space-separated)."""
-    if isinstance(value, tuple):
-        return " ".join(map(str, value)) or "(none)"
-    if isinstance(value, bool):
-        return str(value).lower()
-    return str(value)
 
 
 def load_config(path: Path) -> TrainConfig:
@@ -454,6 +376,6 @@ def _nested(data: dict) -> dict:
     return out
 
 
-SETTINGS: dict[str, Setting] = _settings(TrainConfig)
+SETTINGS: dict[str, Setting] = leaves(TrainConfig)
 """Every setting of a run by its dotted path, in declaration order."""
 _PHASES = {f.name for f in dataclasses.fields(TrainConfig) if dataclasses.is_dataclass(f.default)}
