@@ -316,7 +316,8 @@ RANGES = {
 def _check_types(cfg: TrainConfig) -> None:
     """Every setting has its declared type (a hand-edited config.json can hold anything); ints
     are accepted for floats, and every float is finite."""
-    for phase, kind in (("base", PhaseConfig), ("finetune", FinetuneConfig)):
+    for phase in _PHASES:
+        kind = type(getattr(TrainConfig, phase))
         if type(getattr(cfg, phase)) is not kind:
             raise ValueError(f"{phase} must be a {kind.__name__}, got "
                              f"{getattr(cfg, phase)!r}")
@@ -332,7 +333,7 @@ def _check_ranges(cfg: TrainConfig) -> None:
     for path, (ok, allowed) in RANGES.items():
         if not ok(cfg.value(path)):
             raise ValueError(f"{named(path)} must be {allowed}, got {shown(cfg.value(path))}")
-    for phase in ("base", "finetune"):
+    for phase in _PHASES:
         envs = getattr(cfg, phase).envs
         if cfg.buffer_size % envs:
             raise ValueError(f"buffer_size ({cfg.buffer_size}) must be a multiple of "
@@ -378,4 +379,5 @@ def _nested(data: dict) -> dict:
 
 SETTINGS: dict[str, Setting] = leaves(TrainConfig)
 """Every setting of a run by its dotted path, in declaration order."""
-_PHASES = {f.name for f in dataclasses.fields(TrainConfig) if dataclasses.is_dataclass(f.default)}
+_PHASES = tuple(f.name for f in dataclasses.fields(TrainConfig)
+                if dataclasses.is_dataclass(f.default))  # the nested phases, in order

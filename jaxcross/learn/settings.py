@@ -10,7 +10,7 @@ import ast
 import dataclasses
 import inspect
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import Any, NamedTuple
 
 
@@ -60,7 +60,7 @@ def lookup(data: Mapping, path: str):
     return data
 
 
-def paths(data: Mapping, nested: set[str], prefix: str = "") -> list[str]:
+def paths(data: Mapping, nested: Collection[str], prefix: str = "") -> list[str]:
     """The dotted paths of nested mappings' leaves, descending only into the keys of
     ``nested`` (the configuration's own nested dataclasses)."""
     out = []
