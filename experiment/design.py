@@ -9,10 +9,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
-import numpy as np
-
 from experiment.selectors import SELECTORS
-from jaxcross.spec import FIXED_NAME, PRESETS, theta_name, variant_grid
+from jaxcross.spec import FIXED_NAME, PRESETS, is_int, theta_name, variant_grid
 
 CONTROL_KINDS = ("fixed", "human")
 SLIDER_MODES = ("continuous", "snapped")
@@ -99,10 +97,6 @@ class SessionConfig:
         if unknown:
             raise ValueError(f"unknown session config keys: {', '.join(unknown)}")
         return cls(**dict(d))
-
-
-def is_int(v) -> bool:
-    return isinstance(v, int | np.integer) and not isinstance(v, bool)
 
 
 def required_models(config: SessionConfig) -> list[str]:

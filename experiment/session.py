@@ -28,10 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from experiment.design import SessionConfig, is_int
+from experiment.design import SessionConfig
 from experiment.selectors import make_selector, same_state
 from experiment.trials import COLOURS, DIRECTIONS, TRIAL_TYPES  # noqa: F401  (session.*)
-from jaxcross.spec import BASE_THETA, FIXED_NAME, theta_name
+from jaxcross.spec import BASE_THETA, FIXED_NAME, is_int, theta_name
 
 LINEAR = BASE_THETA
 HUMAN_PREFIX = "human:"

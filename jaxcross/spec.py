@@ -54,7 +54,7 @@ def theta_name(theta: Sequence[int]) -> str:
     """A shaped variant's name from θ = (speed, position, steering), each in −2..2."""
     t = tuple(theta) if isinstance(theta, Sequence | np.ndarray) and not isinstance(theta, str) \
         else ()
-    if len(t) != 3 or not all(_is_int(v) for v in t):
+    if len(t) != 3 or not all(is_int(v) for v in t):
         raise ValueError(f"theta must be 3 ints (speed, position, steering), not {theta!r}")
     return variant_name(theta_to_exponent(np.array(t)))
 
@@ -65,7 +65,9 @@ def theta_of_name(name: str) -> tuple[int, int, int] | None:
     return _THETA_OF_NAME.get(name)
 
 
-def _is_int(v) -> bool:
+def is_int(v) -> bool:
+    """An integer, Python or numpy (what a zoo's JSON, a session's config and θ may hold), but
+    not a bool, which Python counts as an int."""
     return isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_)
 
 

@@ -305,11 +305,17 @@ def params_for_models(models: Sequence, preset: str, pedestrian: str | None = No
     return stack_params(rows)
 
 
+def stacked_layers(weights) -> list[tuple[jax.Array, jax.Array]]:
+    """Zoo tensors (``layer{i}.weight`` [M, out, in], ``layer{i}.bias`` [M, out]) as the
+    [(weight, bias)] list of JAX arrays that ``evaluate_layers`` drives with."""
+    count = sum(k.endswith(".weight") for k in weights)
+    return [(jnp.asarray(weights[f"layer{i}.weight"]), jnp.asarray(weights[f"layer{i}.bias"]))
+            for i in range(count)]
+
+
 def zoo_layers(zoo):
     """A loaded zoo's stacked layers, input shift and scale as JAX arrays."""
-    count = sum(k.endswith(".weight") for k in zoo.weights)
-    layers = [(jnp.asarray(zoo.weights[f"layer{i}.weight"]),
-               jnp.asarray(zoo.weights[f"layer{i}.bias"])) for i in range(count)]
+    layers = stacked_layers(zoo.weights)
     shift = jnp.asarray(zoo.network.get("input_shift", np.zeros(14)), jnp.float32)
     scale = jnp.asarray(zoo.network.get("input_scale", np.ones(14)), jnp.float32)
     return layers, shift, scale

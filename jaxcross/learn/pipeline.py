@@ -21,6 +21,7 @@ from jaxcross.learn.evaluate import (
     evaluate_layers,
     evaluate_suite,
     quality_gate,
+    stacked_layers,
     suite_summary,
 )
 from jaxcross.spec import BASE_NAME, BASE_THETA, FIXED_NAME, TERMS, theta_to_exponent, variant_grid
@@ -80,9 +81,7 @@ def _selector(cfg, params):
         return None
 
     def score(online) -> np.ndarray:
-        weights = to_zoo_layers(sharding.gather(online))
-        layers = [(jax.numpy.asarray(weights[f"layer{i}.weight"]),
-                   jax.numpy.asarray(weights[f"layer{i}.bias"])) for i in range(len(weights) // 2)]
+        layers = stacked_layers(to_zoo_layers(sharding.gather(online)))
         metrics = evaluate_layers(layers, jax.numpy.asarray(dqn.INPUT_SHIFT),
                                   jax.numpy.asarray(dqn.INPUT_SCALE), params,
                                   episodes=cfg.select_episodes, seed=cfg.seed + 2,

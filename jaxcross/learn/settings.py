@@ -75,11 +75,11 @@ def type_wanted(kind: str, value) -> str | None:
     "tuple[int, ...]"; ints are accepted for floats, and a float must be finite), else what
     it should have been ("an integer", ...)."""
     if kind == "tuple[int, ...]":
-        ok = isinstance(value, tuple) and all(_is_int(v) for v in value)
+        ok = isinstance(value, tuple) and all(_is_plain_int(v) for v in value)
     elif kind == "int":
-        ok = _is_int(value)
+        ok = _is_plain_int(value)
     elif kind == "float":
-        ok = (_is_int(value) or isinstance(value, float)) and math.isfinite(value)
+        ok = (_is_plain_int(value) or isinstance(value, float)) and math.isfinite(value)
     else:
         ok = isinstance(value, {"bool": bool, "str": str}[kind])
     return None if ok else _TYPE_NAMES[kind]
@@ -89,7 +89,9 @@ _TYPE_NAMES = {"int": "an integer", "float": "a finite number", "bool": "true or
                "str": "a string", "tuple[int, ...]": "a list of integers"}
 
 
-def _is_int(value) -> bool:
+def _is_plain_int(value) -> bool:
+    """A Python int, not a bool: a setting must go into config.json as it is, and numpy
+    integers do not (``jaxcross.spec.is_int`` accepts them where values are only read)."""
     return isinstance(value, int) and not isinstance(value, bool)
 
 

@@ -8,6 +8,7 @@ import json
 import os
 from pathlib import Path
 
+from jaxcross.spec import is_int
 from jaxcross.zoo.format import (
     FORMAT,
     FORMAT_VERSION,
@@ -21,7 +22,7 @@ from jaxcross.zoo.format import (
 )
 from jaxcross.zoo.models import ModelInfo, Zoo
 from jaxcross.zoo.published import load_published
-from jaxcross.zoo.schema import HASH_KEY, check_model_entry, check_network, is_int
+from jaxcross.zoo.schema import HASH_KEY, check_model_entry, check_network
 
 
 def load(path: str | os.PathLike) -> Zoo:

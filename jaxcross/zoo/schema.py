@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxcross.spec import FIXED_NAME, TERMS
+from jaxcross.spec import FIXED_NAME, TERMS, is_int
 from jaxcross.zoo.format import REWARD_KINDS
 
 NET_KEYS = ("type", "layers", "input_shift", "input_scale", "activation")
@@ -132,10 +132,6 @@ def theta_tuple(theta: Any, *, where: str) -> tuple[int, int, int]:
     if vals is None or not all(is_int(t) for t in vals):
         raise ValueError(f"{where} must be 3 ints (speed, position, steering), not {theta!r}")
     return tuple(int(t) for t in vals)  # type: ignore[return-value]
-
-
-def is_int(v: Any) -> bool:
-    return isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_)
 
 
 def is_real(v: Any) -> bool:
