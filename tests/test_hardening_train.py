@@ -27,7 +27,15 @@ import yaml
 
 from jaxcross import train as train_cli
 from jaxcross.learn import runner, trainer
-from jaxcross.learn.config import QUICK, RANGES, SETTINGS, TrainConfig, flag, load_config
+from jaxcross.learn.config import (
+    ADDED,
+    QUICK,
+    RANGES,
+    SETTINGS,
+    TrainConfig,
+    flag,
+    load_config,
+)
 from jaxcross.train import build_parser, config_from_args, resume_conflicts
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -208,7 +216,8 @@ FLAT_FLAGS = (  # the command line before the phases were nested, which must kee
 def test_every_setting_has_one_flag_and_the_flat_flags_all_remain():
     flags = [flag(path) for path in SETTINGS]
     assert len(set(flags)) == len(flags)
-    assert sorted(flags) == sorted(f"--{name}" for name in FLAT_FLAGS)
+    assert sorted(flags) == sorted([*(f"--{name}" for name in FLAT_FLAGS),
+                                    *(flag(path) for path in ADDED)])
     args = build_parser().parse_args(["--finetune-groups", "3", "--lr", "0.01", "--hidden", "8"])
     cfg = config_from_args(args)
     assert (cfg.finetune.groups, cfg.base.lr, cfg.hidden) == (3, 0.01, (8,))
@@ -222,6 +231,25 @@ def test_a_config_json_written_before_the_phases_were_nested_still_resumes(tmp_p
     assert load_config(tmp_path / "config.json") == cfg
     (tmp_path / "config.json").write_text(json.dumps(dataclasses.asdict(cfg)))
     assert load_config(tmp_path / "config.json") == cfg  # and today's nested form
+
+
+def test_a_config_json_saved_before_a_setting_was_added_loads_with_its_old_behaviour(tmp_path):
+    """A run saved without finetune.action_gap trained plain DQN; it still loads (and resumes)
+    as that, in the nested and in the flat form, while a value out of range is refused."""
+    cfg = TrainConfig.quick({"seed": 4})
+    data = dataclasses.asdict(cfg)
+    del data["finetune"]["action_gap"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert load_config(tmp_path / "config.json") == cfg.replaced(ADDED)
+    flat = {flag(path)[2:].replace("-", "_"): cfg.value(path) for path in SETTINGS
+            if path not in ADDED}
+    (tmp_path / "config.json").write_text(json.dumps(flat))
+    assert load_config(tmp_path / "config.json") == cfg.replaced(ADDED)
+    with pytest.raises(ValueError, match=r"^finetune\.action_gap \(--finetune-action-gap\) "
+                                         r"must be in \[0, 1\), got 1"):
+        TrainConfig().replaced({"finetune.action_gap": 1.0})
+    args = build_parser().parse_args(["--finetune-action-gap", "0.5"])
+    assert config_from_args(args).finetune_learner.action_gap == 0.5
 
 
 def test_a_config_json_with_an_unknown_or_missing_setting_is_named(tmp_path):

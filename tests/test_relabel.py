@@ -82,6 +82,42 @@ def test_head_nets_are_the_multi_head_q_values_as_plain_mlps():
         rtol=1e-5, atol=1e-5)
 
 
+def test_action_gap_is_the_best_valid_value_minus_the_taken_ones():
+    q = jax.random.normal(jax.random.key(0), (4, 3, 25))
+    features = jnp.zeros((4, 14)).at[:, :2].set(jnp.array([[300, 240], [0, 240], [620, 240],
+                                                           [300, 152]]))
+    mask = dqn.next_action_mask(features)
+    assert not np.all(mask)  # the edge positions mask some actions out
+    greedy = dqn.masked_argmax(q[:, 0], mask)
+    gap = relabel.action_gap(q, greedy, features)
+    np.testing.assert_allclose(np.asarray(gap[:, 0]), 0.0, atol=1e-6)
+    want = np.max(np.where(np.asarray(mask)[:, None], np.asarray(q), -np.inf), -1) - np.asarray(
+        q)[np.arange(4), :, np.asarray(greedy)]
+    np.testing.assert_allclose(np.asarray(gap), want, rtol=1e-6)
+    assert np.all(np.asarray(gap) >= -1e-6)
+
+
+def test_advantage_learning_takes_alpha_times_the_action_gap_off_each_heads_target():
+    """The loss with α equals the plain loss on rewards lowered by α·(V(s) − Q(s, a)) of the
+    target network: the TD target changes by exactly that, head by head."""
+    online = relabel.heads_from_net(dqn.init_network(jax.random.key(0), (16, 16)), 3)
+    target = jax.tree.map(lambda x: x + 0.05 * jax.random.normal(jax.random.key(1), x.shape),
+                          online)
+    b = 6
+    obs = jax.random.uniform(jax.random.key(2), (b, 14)) * 400
+    batch = (obs, jnp.arange(b, dtype=jnp.int32) * 4 % 25,
+             jax.random.uniform(jax.random.key(3), (b, 14)) * 400,
+             jnp.array([False, True, False, False, True, False]), jnp.full(b, 0.99))
+    rewards = jax.random.normal(jax.random.key(4), (b, 3))
+    plain, with_gap = (trainer.LearnerConfig(action_gap=a) for a in (0.0, 0.6))
+    gap = relabel.action_gap(relabel.all_heads(target, obs), batch[1], obs)
+    assert float(jnp.abs(gap).max()) > 0
+    got = relabel._loss(online, target, batch, rewards, with_gap)[0]
+    want = relabel._loss(online, target, batch, rewards - 0.6 * gap, plain)[0]
+    np.testing.assert_allclose(float(got), float(want), rtol=1e-6)
+    assert float(got) != float(relabel._loss(online, target, batch, rewards, plain)[0])
+
+
 def test_every_head_learns_from_the_shared_stream_and_the_heads_diverge():
     cfg = trainer.LearnerConfig(hidden=(32, 32), envs_per_model=16, buffer_size=4096,
                                 batch_size=64, learning_starts=512, lr=1e-3, lr_end=1e-3,

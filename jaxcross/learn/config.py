@@ -68,6 +68,8 @@ class LearnerConfig:
     reward_floor: float = -4_000.0
     """−∞ (the reference collision) is replaced by this, before scaling."""
     n_step: int = 1
+    action_gap: float = 0.0
+    """Advantage learning's α (phase 2's multi-head learner only; 0 = plain DQN)."""
     iterations: int = 10_000
     """Iterations of the phase."""
     chunk_iterations: int = 500
@@ -125,6 +127,12 @@ class FinetuneConfig(PhaseConfig):
     epsilon: float = 0.02
     """ε at the start of phase 2, decaying to epsilon_end over its first 20% (the original kept
     0.05)."""
+    action_gap: float = 0.0
+    """Advantage learning's α (Bellemare et al., 2016, "Increasing the Action Gap"): each
+    head's TD target subtracts α·(V(s) − Q(s, a)) of its target network, so actions other
+    than the greedy one are valued lower and a small difference of reward between two actions
+    is not lost in the Q-network's error; the greedy policy it converges to is unchanged. 0 =
+    plain (Double) DQN."""
 
 
 @dataclass(frozen=True)
@@ -212,7 +220,7 @@ class TrainConfig:
     def finetune_learner(self) -> LearnerConfig:
         """Phase 2's learner: every variant a head of a multi-head network per group."""
         ft = self.finetune
-        return self._learner(ft, epsilon_start=ft.epsilon,
+        return self._learner(ft, epsilon_start=ft.epsilon, action_gap=ft.action_gap,
                              learning_starts=max(ft.batch, ft.warmup * ft.envs))
 
     def _learner(self, phase: PhaseConfig, **own) -> LearnerConfig:
@@ -257,6 +265,7 @@ class TrainConfig:
     def from_dict(cls, data: Mapping) -> TrainConfig:
         """The configuration ``dataclasses.asdict`` wrote (a run's ``config.json``); ValueError
         naming what is unknown, missing or refused."""
+        data = _with_added(data)
         missing = [p for p in SETTINGS if lookup(data, p) is MISSING]
         unknown = sorted(set(paths(data, _PHASES)) - set(SETTINGS))
         if unknown or missing:
@@ -303,6 +312,7 @@ RANGES = {
     **{f"finetune.{k}": v for k, v in _PHASE.items()},
     "finetune.groups": _AT_LEAST_1, "finetune.fixed_share": (lambda v: 0 <= v < 1, "in [0, 1)"),
     "finetune.warmup": _AT_LEAST_0, "finetune.epsilon": _PROBABILITY,
+    "finetune.action_gap": (lambda v: 0 <= v < 1, "in [0, 1)"),
     "buffer_size": _AT_LEAST_1, "gamma": _RATE, "max_grad_norm": _POSITIVE, "tau": _RATE,
     "target_update_period": _AT_LEAST_1, "n_step": _AT_LEAST_1,
     "epsilon_end": _PROBABILITY, "reward_scale": _POSITIVE,
@@ -362,6 +372,23 @@ def load_config(path: Path) -> TrainConfig:
         return TrainConfig.from_dict(_nested(data))
     except ValueError as err:
         raise ValueError(f"{path}: {err}") from None
+
+
+ADDED = {"finetune.action_gap": 0.0}
+"""Settings added after runs were first saved, with the value that gives the behaviour runs
+had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
+
+
+def _with_added(data: Mapping) -> dict:
+    out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+    for path, value in ADDED.items():
+        if lookup(out, path) is MISSING:
+            phase, _, name = path.rpartition(".")
+            if not phase:
+                out[name] = value
+            elif isinstance(out.get(phase), dict):
+                out[phase][name] = value
+    return out
 
 
 def _nested(data: dict) -> dict:

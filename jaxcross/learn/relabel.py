@@ -8,7 +8,8 @@ variant's params (so relabelled rewards are the env's rewards, term by term).
 
 The learner is a multi-head masked DQN: a shared torso (the base model's 14→64→64 layers) and
 one 64→25 head per variant. Every gradient step trains every head on the same batch, each on
-its own reward and its own masked TD target; the torso learns from all of them. Envs act with
+its own reward and its own masked TD target (with advantage learning's correction where
+``action_gap`` > 0); the torso learns from all of them. Envs act with
 one head each, drawn anew per episode from per-head driving weights, so the data covers every
 variant's driving; a head whose greedy driving differs from the others' (the fixed reward's)
 drives a larger share, since Q-learning from the others' data alone leaves the states its own
@@ -188,8 +189,19 @@ def _loss(online, target, batch, rewards, cfg: LearnerConfig):
     best = dqn.masked_argmax(q_next_online, mask)
     value = jnp.take_along_axis(q_next_target, best[..., None], axis=-1)[..., 0]
     bootstrap = discount[:, None] * jnp.where(terminated[:, None], 0.0, value)
-    td = jax.lax.stop_gradient(rewards + bootstrap)
+    td = rewards + bootstrap
+    if cfg.action_gap:
+        td = td - cfg.action_gap * action_gap(all_heads(target, obs), action, obs)
+    td = jax.lax.stop_gradient(td)
     return optax.huber_loss(q_taken, td, delta=1.0).mean(), jnp.mean(q_taken)
+
+
+def action_gap(q: jax.Array, action: jax.Array, features: jax.Array) -> jax.Array:
+    """V(s) − Q(s, a) of every head: the best valid action's value minus the taken one's
+    (float[B, H] from Q-values float[B, H, 25], actions int[B] and raw observations [B, 14]),
+    what advantage learning takes off the TD target, α times."""
+    best = dqn.masked_max(q, dqn.next_action_mask(features)[:, None, :])
+    return best - jnp.take_along_axis(q, action[:, None, None], axis=-1)[..., 0]
 
 
 def _sample(key, buffer: TermBuffer, iteration, params: EnvParams, cfg: LearnerConfig):
@@ -307,4 +319,5 @@ def group_nets(groups: GroupState) -> dict:
 LEARNER = Learner(make_chunk, take_stats, group_nets)
 
 __all__ = ["LEARNER", "GroupState", "TermBuffer", "relabel", "heads_from_net", "head_nets",
-           "all_heads", "own_heads", "init_groups", "make_chunk", "take_stats", "group_nets"]
+           "all_heads", "own_heads", "action_gap", "init_groups", "make_chunk", "take_stats",
+           "group_nets"]
