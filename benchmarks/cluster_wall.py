@@ -89,20 +89,25 @@ def _timeline(stderr: str) -> dict:
     return out
 
 
-def _start(args: list[str], devices: int, pin: str | None) -> subprocess.Popen:
+def _start(args: list[str], devices: int, pin: str | None, log: Path) -> subprocess.Popen:
+    """A worker whose stderr goes to ``log`` (a file, so no pipe fills while another process
+    is being waited on)."""
     env = {**os.environ, "JAX_PLATFORMS": "cpu",
            "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
     command = [sys.executable, __file__, "--worker", "--", *args, "--no-progress"]
     if pin is not None:
         command = ["taskset", "-c", pin, *command]
-    return subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    with open(log, "w") as err:
+        return subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                                stderr=err)
 
 
-def _run(procs: list[subprocess.Popen]) -> tuple[float, list[dict]]:
+def _run(procs: list[subprocess.Popen], logs: list[Path]) -> tuple[float, list[dict]]:
     start = time.monotonic()
-    errs = [p.communicate()[1] for p in procs]
+    for p in procs:
+        p.wait()
     wall = time.monotonic() - start
+    errs = [log.read_text() for log in logs]
     for p, err in zip(procs, errs, strict=True):
         if p.returncode != 0:
             raise SystemExit(f"a run failed (exit {p.returncode}):\n{err[-3000:]}")
@@ -116,11 +121,13 @@ def _free_port() -> int:
 
 
 def compare(flags: list[str], scratch: Path) -> dict:
-    one_wall, one = _run([_start([*flags, "--out", str(scratch / "one")], 2, None)])
+    logs = [scratch / f"{name}.log" for name in ("one", "two0", "two1")]
+    one_wall, one = _run([_start([*flags, "--out", str(scratch / "one")], 2, None, logs[0])],
+                         logs[:1])
     coords = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2"]
     two = [_start([*flags, "--out", str(scratch / "two"), *coords, "--process-id", str(k)], 1,
-                  str(k)) for k in range(2)]
-    two_wall, two_timelines = _run(two)
+                  str(k), logs[1 + k]) for k in range(2)]
+    two_wall, two_timelines = _run(two, logs[1:])
     return {"flags": flags, "cores": os.cpu_count(),
             "one_process_two_devices": {"wall_s": round(one_wall, 1), "process": one[0]},
             "two_pinned_processes": {"wall_s": round(two_wall, 1),

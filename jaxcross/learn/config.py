@@ -380,14 +380,12 @@ had before them: a config.json without one still loads (and ``--resume`` s) as i
 
 
 def _with_added(data: Mapping) -> dict:
+    """``data`` with every ADDED setting it lacks (each is a phase's: ``PHASE.NAME``)."""
     out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
     for path, value in ADDED.items():
-        if lookup(out, path) is MISSING:
-            phase, _, name = path.rpartition(".")
-            if not phase:
-                out[name] = value
-            elif isinstance(out.get(phase), dict):
-                out[phase][name] = value
+        phase, name = path.split(".")
+        if isinstance(out.get(phase), dict):
+            out[phase].setdefault(name, value)
     return out
 
 
