@@ -699,3 +699,15 @@ def test_recorded_human_drives(shared_data):
         assert steps <= len(rec["moved"]), name
         goals += goal
     assert goals == 8  # two recordings end short of the goal (H_r/traj_1 and traj_4)
+
+
+@pytest.mark.parametrize("shape,dtype", [((7,), jnp.float32), ((3, 5), jnp.float32),
+                                         ((2, 4, 6, 5), jnp.float32), ((4, 3), jnp.float16)])
+def test_flat_uniform_draws_equal_jax_uniform(shape, dtype):
+    """``draws.uniform`` only compiles faster: the same numbers as ``jax.random.uniform``."""
+    from jaxcross.core.draws import uniform
+
+    key = jax.random.key(11)
+    np.testing.assert_array_equal(np.asarray(uniform(key, shape, dtype)),
+                                  np.asarray(jax.random.uniform(key, shape, dtype)))
+    assert uniform(key, shape, dtype).shape == shape

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcross.core import env as core
+from jaxcross.core.draws import uniform
 from jaxcross.core.dynamics import PED_DRAWS
 
 DRAW_BLOCK = 256  # a single env draws its pedestrian's randomness this many steps at a time
@@ -43,7 +44,7 @@ def _reset_one(key, params, direction):
 def _draw_block(key):
     """The next ``DRAW_BLOCK`` pedestrian draws of a single env, and the key after them."""
     key, sub = jax.random.split(key)
-    return key, jax.random.uniform(sub, (DRAW_BLOCK, PED_DRAWS), jnp.result_type(float))
+    return key, uniform(sub, (DRAW_BLOCK, PED_DRAWS), jnp.result_type(float))
 
 
 def _step_packed(state, action, draw, params):
@@ -69,7 +70,7 @@ def _vector_reset(keys, params, direction):
 
 def _vector_step(key, states, actions, params, direction):
     key, sub = jax.random.split(key)
-    draws = jax.random.uniform(sub, (actions.shape[0], core.AUTO_RESET_DRAWS))
+    draws = uniform(sub, (actions.shape[0], core.AUTO_RESET_DRAWS))
     # This draw picks the next episode's direction (≥ 0.5 → right→left); pin it if fixed.
     d = core.DIRECTION_DRAW
     draws = draws.at[:, d].set(jnp.where(direction < 0, draws[:, d], direction))

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxcross.core.draws import uniform
 from jaxcross.core.dynamics import action_mask
 from jaxcross.core.types import NUM_ACTIONS, OBS_SIZE
 from jaxcross.zoo.policy import mlp_q
@@ -79,7 +80,7 @@ def masked_max(q: jax.Array, mask: jax.Array) -> jax.Array:
 
 def random_valid_action(key: jax.Array, mask: jax.Array) -> jax.Array:
     """Uniform over the valid actions: the argmax of masked uniform noise."""
-    noise = jax.random.uniform(key, mask.shape)
+    noise = uniform(key, mask.shape)
     return jnp.argmax(jnp.where(mask, noise, -1.0), axis=-1)
 
 
@@ -103,9 +104,9 @@ def explore_with_holds(key, q, mask, hold_action, hold_left, epsilon, *, softmax
     else:
         exploit = masked_argmax(q, mask)
     holding = (hold_left > 0) & jnp.take_along_axis(mask, hold_action[..., None], axis=-1)[..., 0]
-    start = ~holding & (jax.random.uniform(k_coin, exploit.shape) < epsilon)
+    start = ~holding & (uniform(k_coin, exploit.shape) < epsilon)
     random_action = random_valid_action(k_random, mask)
-    length = jnp.floor(jnp.exp(jax.random.uniform(k_len, exploit.shape) * jnp.log(max_hold)))
+    length = jnp.floor(jnp.exp(uniform(k_len, exploit.shape) * jnp.log(max_hold)))
     action = jnp.where(holding, hold_action, jnp.where(start, random_action, exploit))
     hold_left = jnp.where(holding, hold_left - 1, jnp.where(start, length.astype(jnp.int32) - 1, 0))
     return action, jnp.where(start, random_action, hold_action), hold_left

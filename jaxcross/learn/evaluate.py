@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcross.core.draws import uniform
 from jaxcross.core.dynamics import PED_DRAWS
 from jaxcross.core.env import RESET_DRAWS, initial_state_with_draws
 from jaxcross.core.presets import (
@@ -68,8 +69,8 @@ def episode_tables(seed: int, episodes: int, horizon: int = HORIZON):
     """The common random numbers: spawn draws [2, episodes, RESET_DRAWS] and per-step draws
     [2, episodes, horizon, PED_DRAWS], fixed by the seed."""
     k_spawn, k_steps = jax.random.split(jax.random.key(seed))
-    spawn = jax.random.uniform(k_spawn, (2, episodes, RESET_DRAWS))
-    steps = jax.random.uniform(k_steps, (2, episodes, horizon, PED_DRAWS))
+    spawn = uniform(k_spawn, (2, episodes, RESET_DRAWS))
+    steps = uniform(k_steps, (2, episodes, horizon, PED_DRAWS))
     return spawn, steps
 
 

@@ -32,6 +32,7 @@ import numpy as np
 import optax
 from flax import struct
 
+from jaxcross.core.draws import uniform
 from jaxcross.core.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
 from jaxcross.core.reward import RewardTerms, step_reward
 from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
@@ -228,7 +229,7 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
     action, hold_action, hold_left = dqn.explore_with_holds(
         k_act, q, g.obs.action_mask, g.hold_action, g.hold_left, epsilon_at(cfg, g.iteration),
         softmax=cfg.softmax_exploration, max_hold=cfg.max_hold)
-    draws = jax.random.uniform(k_env, (e, AUTO_RESET_DRAWS))
+    draws = uniform(k_env, (e, AUTO_RESET_DRAWS))
     obs, env_state, _, terminated, truncated, info = jax.vmap(
         step_auto_with_draws, in_axes=(0, 0, 0, None))(g.env_state, action, draws, env_params)
     terms = jnp.stack([info["speed_term"], info["position_term"], info["steering_term"]], -1)

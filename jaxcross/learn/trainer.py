@@ -19,6 +19,7 @@ import optax
 from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from jaxcross.core.draws import uniform
 from jaxcross.core.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
 from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
 from jaxcross.learn import dqn
@@ -190,7 +191,7 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
         k_act, q, model.obs.action_mask, model.hold_action, model.hold_left, epsilon,
         softmax=cfg.softmax_exploration, max_hold=cfg.max_hold,
     )
-    draws = jax.random.uniform(k_env, (e, AUTO_RESET_DRAWS))
+    draws = uniform(k_env, (e, AUTO_RESET_DRAWS))
     obs, env_state, reward, terminated, truncated, info = jax.vmap(
         step_auto_with_draws, in_axes=(0, 0, 0, None)
     )(model.env_state, action, draws, params)
