@@ -1,10 +1,13 @@
 """Phase 2 of the zoo: every variant learns from every transition.
 
-The dynamics do not depend on θ, so one transition serves all 125 rewards: the replay buffer
-stores the reward's inputs (the speed, proximity and heading terms, the collision / off-road /
-goal flags and the direction) instead of a reward, and each variant's reward is computed from
-them when a batch is sampled, by the env's own ``jaxcross.core.reward.step_reward`` under that
-variant's params (so relabelled rewards are the env's rewards, term by term).
+The dynamics do not depend on θ, so one transition serves all 125 rewards: when a transition
+is stored, it is labelled with every variant's reward, computed from the reward's inputs (the
+speed, proximity and heading terms, the collision / off-road / goal flags and the direction) by
+the env's own ``jaxcross.core.reward.step_reward`` under that variant's params (so relabelled
+rewards are the env's rewards, term by term). Labelling on insertion, not when a batch is
+sampled, computes each reward once per stored transition instead of n-step × batch times per
+gradient step: a quarter of phase 2's time (7.5 of 25.5 ms per iteration of a group on one
+core), for 4 bytes per head per stored transition.
 
 The learner is a multi-head masked DQN: a shared torso (the base model's 14→64→64 layers) and
 one 64→25 head per variant. Every gradient step trains every head on the same batch, each on
@@ -50,14 +53,13 @@ from jaxcross.learn.trainer import (
 )
 
 
-class TermBuffer(NamedTuple):
-    """A ring buffer of reward-free transitions for one group (leading axis: capacity)."""
+class LabelledBuffer(NamedTuple):
+    """A ring buffer of one group's transitions, each labelled with every head's reward as the
+    learner sees it (``learning_reward``); leading axis: capacity."""
 
     obs: jax.Array  # float32[N, 14]
     action: jax.Array  # int32[N]
-    terms: jax.Array  # float32[N, 3] speed, position, steering terms of the move
-    flags: jax.Array  # bool[N, 3] collision, off road, goal
-    direction: jax.Array  # int32[N]
+    rewards: jax.Array  # float32[N, H]
     next_obs: jax.Array  # float32[N, 14]
     terminated: jax.Array  # bool[N]
     done: jax.Array  # bool[N] terminated or truncated
@@ -84,7 +86,7 @@ class GroupState:
     online: dict  # {"torso": flax Dense params, "heads": {"kernel" [H, 64, 25], "bias" [H, 25]}}
     target: dict
     opt_state: optax.OptState
-    buffer: TermBuffer
+    buffer: LabelledBuffer
     env_state: EnvState
     obs: Observation
     head: jax.Array  # int32[E] the head driving each env's episode
@@ -161,10 +163,10 @@ def init_group(key, params: EnvParams, cfg: LearnerConfig, online: dict,
     k_env, k_head, k_run = jax.random.split(key, 3)
     n, e = cfg.buffer_size, cfg.envs_per_model
     heads = online["heads"]["kernel"].shape[0]
-    buffer = TermBuffer(
+    buffer = LabelledBuffer(
         obs=jnp.zeros((n, OBS_SIZE), jnp.float32), action=jnp.zeros(n, jnp.int32),
-        terms=jnp.zeros((n, 3), jnp.float32), flags=jnp.zeros((n, 3), bool),
-        direction=jnp.zeros(n, jnp.int32), next_obs=jnp.zeros((n, OBS_SIZE), jnp.float32),
+        rewards=jnp.zeros((n, heads), jnp.float32),
+        next_obs=jnp.zeros((n, OBS_SIZE), jnp.float32),
         terminated=jnp.zeros(n, bool), done=jnp.zeros(n, bool))
     env_params = jax.tree.map(lambda x: x[0], params)
     obs, env_state = jax.vmap(reset, in_axes=(0, None))(jax.random.split(k_env, e), env_params)
@@ -205,15 +207,11 @@ def action_gap(q: jax.Array, action: jax.Array, features: jax.Array) -> jax.Arra
     return best - jnp.take_along_axis(q, action[:, None, None], axis=-1)[..., 0]
 
 
-def _sample(key, buffer: TermBuffer, iteration, params: EnvParams, cfg: LearnerConfig):
+def _sample(key, buffer: LabelledBuffer, iteration, cfg: LearnerConfig):
     """A uniform batch of n-step transitions with every head's discounted n-step return."""
     rows = nstep_rows(key, buffer.done, iteration, cfg)
-    wide = expand(params, 2)
-    raw = relabel(buffer.terms[rows.index], buffer.flags[rows.index],
-                  buffer.direction[rows.index], wide)  # [H, n, B]
-    learn = learning_reward(raw, wide, cfg)
     weight = rows.alive * rows.discounts  # [n, B]
-    rewards = jnp.sum(learn * weight[None], axis=1).T  # [B, H]
+    rewards = jnp.sum(buffer.rewards[rows.index] * weight[..., None], axis=0)  # [B, H]
     batch = (buffer.obs[rows.first], buffer.action[rows.first], buffer.next_obs[rows.last],
              buffer.terminated[rows.last], rows.discount)
     return batch, rewards
@@ -238,10 +236,12 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
     slot = (g.iteration * e) % n
     write = lambda buf, x: jax.lax.dynamic_update_slice_in_dim(buf, x, slot, 0)  # noqa: E731
     done = terminated | truncated
-    buffer = TermBuffer(
+    wide = expand(params, 1)
+    labels = learning_reward(relabel(terms.astype(jnp.float32), flags, direction, wide), wide,
+                             cfg)  # [H, E]
+    buffer = LabelledBuffer(
         obs=write(g.buffer.obs, g.obs.features), action=write(g.buffer.action, action),
-        terms=write(g.buffer.terms, terms.astype(jnp.float32)),
-        flags=write(g.buffer.flags, flags), direction=write(g.buffer.direction, direction),
+        rewards=write(g.buffer.rewards, labels.T.astype(jnp.float32)),
         next_obs=write(g.buffer.next_obs, info["final_obs"].features),
         terminated=write(g.buffer.terminated, terminated), done=write(g.buffer.done, done))
 
@@ -257,7 +257,7 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
 
     start = Learning(g.online, g.target, g.opt_state, s.updates, s.loss, s.q)
     done_learning = learn(
-        k_sample, start, lambda k: _sample(k, buffer, g.iteration, params, cfg),
+        k_sample, start, lambda k: _sample(k, buffer, g.iteration, cfg),
         lambda online, target, batch, rewards: _loss(online, target, batch, rewards, cfg),
         iteration=g.iteration, learning=(g.iteration + 1) * e >= cfg.learning_starts, cfg=cfg)
     new_head = jnp.where(done, jax.random.categorical(k_head, g.drive_logits, shape=(e,)), g.head)
@@ -319,6 +319,6 @@ def group_nets(groups: GroupState) -> dict:
 
 LEARNER = Learner(make_chunk, take_stats, group_nets)
 
-__all__ = ["LEARNER", "GroupState", "TermBuffer", "relabel", "heads_from_net", "head_nets",
+__all__ = ["LEARNER", "GroupState", "LabelledBuffer", "relabel", "heads_from_net", "head_nets",
            "all_heads", "own_heads", "action_gap", "init_groups", "make_chunk", "take_stats",
            "group_nets"]
