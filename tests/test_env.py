@@ -19,6 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import jaxcross
+from jaxcross.core.draws import uniform
 
 LEVELS = (1 / 3, 1 / 2, 1.0, 2.0, 3.0)  # the five utility exponents
 NOOP = 24
@@ -705,8 +706,6 @@ def test_recorded_human_drives(shared_data):
                                          ((2, 4, 6, 5), jnp.float32), ((4, 3), jnp.float16)])
 def test_flat_uniform_draws_equal_jax_uniform(shape, dtype):
     """``draws.uniform`` only compiles faster: the same numbers as ``jax.random.uniform``."""
-    from jaxcross.core.draws import uniform
-
     key = jax.random.key(11)
     np.testing.assert_array_equal(np.asarray(uniform(key, shape, dtype)),
                                   np.asarray(jax.random.uniform(key, shape, dtype)))

@@ -237,16 +237,14 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
     write = lambda buf, x: jax.lax.dynamic_update_slice_in_dim(buf, x, slot, 0)  # noqa: E731
     done = terminated | truncated
     wide = expand(params, 1)
-    labels = learning_reward(relabel(terms.astype(jnp.float32), flags, direction, wide), wide,
-                             cfg)  # [H, E]
+    every = relabel(terms.astype(jnp.float32), flags, direction, wide)  # [H, E]
     buffer = LabelledBuffer(
         obs=write(g.buffer.obs, g.obs.features), action=write(g.buffer.action, action),
-        rewards=write(g.buffer.rewards, labels.T.astype(jnp.float32)),
+        rewards=write(g.buffer.rewards, learning_reward(every, wide, cfg).T.astype(jnp.float32)),
         next_obs=write(g.buffer.next_obs, info["final_obs"].features),
         terminated=write(g.buffer.terminated, terminated), done=write(g.buffer.done, done))
 
-    own = jax.tree.map(lambda x: x[g.head], params)
-    reward = jax.vmap(relabel)(terms, flags, direction, own)  # each env under its own head
+    reward = every[g.head, jnp.arange(e)]  # each env under its own head
     ep_return = g.episode_return + jnp.nan_to_num(reward, neginf=cfg.reward_floor)
     per_head = lambda x: jnp.zeros(heads, jnp.float32).at[g.head].add(  # noqa: E731
         jnp.where(done, x, 0.0))
