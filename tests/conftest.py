@@ -6,6 +6,8 @@ import atexit
 import json
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -30,7 +32,43 @@ def _share_compilations() -> None:
 
 _share_compilations()
 
-SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = ROOT.parent / "shared" / "data"
+
+SMALL_RUN = ["--quick", "--seed", "0", "--base-iterations", "250", "--finetune-iterations", "250",
+             "--chunk-iterations", "125", "--select-episodes", "2", "--eval-episodes", "2",
+             "--suite-episodes", "0", "--checkpoint-every-s", "0", "--no-progress"]
+"""A real two-phase zoo run at the smallest budget: two chunks per phase, a selection after
+each, evaluation and export."""
+SMALL_ZOO_GROUP = "small-zoo"
+"""The xdist group of every test that takes ``small_zoo``: one worker, so the run is made once."""
+
+
+def train_process(args, devices: int, **kw) -> subprocess.Popen:
+    """``python train.py ARGS`` on ``devices`` host CPU devices, its output piped as text."""
+    env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}",
+           "JAX_PLATFORMS": "cpu"}
+    return subprocess.Popen([sys.executable, "train.py", *map(str, args)], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def finished(procs) -> list[str]:
+    """Each process's stdout once all have exited 0 (the last started is waited for first)."""
+    outs = []
+    for proc in reversed(procs):
+        out, err = proc.communicate(timeout=900)
+        assert proc.returncode == 0, err[-2000:]
+        outs.insert(0, out)
+    return outs
+
+
+@pytest.fixture(scope="session")
+def small_zoo(tmp_path_factory) -> Path:
+    """The ``SMALL_RUN`` zoo of one process with two devices (the mesh two one-device processes
+    form), shared by the tests that need a trained zoo."""
+    run_dir = tmp_path_factory.mktemp("small-zoo") / "run"
+    finished([train_process([*SMALL_RUN, "--out", run_dir], devices=2)])
+    return run_dir
 
 
 @pytest.fixture(scope="session")

@@ -4,27 +4,16 @@ zoo that one process trains."""
 
 from __future__ import annotations
 
-import os
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SMALL_RUN, SMALL_ZOO_GROUP, finished, train_process
 from safetensors.numpy import load_file
 
 from jaxcross.learn import cluster
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _train(args, devices: int, **kw) -> subprocess.Popen:
-    env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}",
-           "JAX_PLATFORMS": "cpu"}
-    return subprocess.Popen([sys.executable, "train.py", *map(str, args)], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
 def _free_port() -> int:
@@ -46,7 +35,7 @@ def _free_port() -> int:
     (["--cluster", "lsf"], "is not one of"),
 ])
 def test_bad_coordinates_are_one_line_refusals(tmp_path, flags, says):
-    proc = _train(["--quick", "--out", tmp_path / "run", *flags], devices=1)
+    proc = train_process(["--quick", "--out", tmp_path / "run", *flags], devices=1)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 2, err
     assert err.count("\n") == 1 and err.startswith("error: ") and says in err, err
@@ -67,7 +56,7 @@ def test_a_cluster_that_does_not_form_fails_in_bounded_time(tmp_path, process_id
     client would abort with a C++ stack trace at its deadline: ours is one line first."""
     timeout = 3
     started = time.monotonic()
-    proc = _train(["--quick", "--out", tmp_path / "run", "--coordinator",
+    proc = train_process(["--quick", "--out", tmp_path / "run", "--coordinator",
                    f"127.0.0.1:{_free_port()}", "--num-processes", "2", "--process-id",
                    process_id, "--cluster-timeout", timeout], devices=1)
     out, err = proc.communicate(timeout=180)
@@ -79,36 +68,13 @@ def test_a_cluster_that_does_not_form_fails_in_bounded_time(tmp_path, process_id
     assert elapsed < timeout + cluster.JAX_GRACE_S + 60, elapsed
 
 
-SMALL = ["--quick", "--seed", "0", "--base-iterations", "250", "--finetune-iterations", "250",
-         "--chunk-iterations", "125", "--select-episodes", "2", "--eval-episodes", "2",
-         "--suite-episodes", "0", "--checkpoint-every-s", "0", "--no-progress"]
-"""Two chunks per phase, selection after each, evaluation and export: a real two-phase run."""
-
-
-def _two_processes(run_dir: Path, *extra) -> tuple[subprocess.Popen, subprocess.Popen]:
+def _two_processes(run_dir: Path, *extra) -> list:
     """Both processes started with the same command (the run folder included) but their id;
     process 1 shows its one line per chunk."""
     coords = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2"]
-    return (_train([*SMALL, "--out", run_dir, *coords, "--process-id", 0, *extra], devices=1),
-            _train([*SMALL[:-1], "--out", run_dir, *coords, "--process-id", 1, *extra],
-                   devices=1))
-
-
-def _finished(procs) -> list[str]:
-    outs = []
-    for proc in reversed(procs):
-        out, err = proc.communicate(timeout=900)
-        assert proc.returncode == 0, err[-2000:]
-        outs.insert(0, out)
-    return outs
-
-
-@pytest.fixture(scope="module")
-def single(tmp_path_factory) -> Path:
-    """The reference: one process with two devices, the mesh the two processes form."""
-    run_dir = tmp_path_factory.mktemp("single") / "run"
-    _finished([_train([*SMALL, "--out", run_dir], devices=2)])
-    return run_dir
+    shown = {0: SMALL_RUN, 1: SMALL_RUN[:-1]}  # the last flag is --no-progress
+    return [train_process([*shown[k], "--out", run_dir, *coords, "--process-id", k, *extra],
+                          devices=1) for k in (0, 1)]
 
 
 def _assert_same_zoo(run_dir: Path, reference: Path) -> None:
@@ -120,21 +86,22 @@ def _assert_same_zoo(run_dir: Path, reference: Path) -> None:
     assert got.keys() == want.keys()
     for name in want:
         np.testing.assert_array_equal(got[name], want[name], err_msg=name)
-    for name in ("manifest.json", "evaluation.json", "metrics.jsonl", "config.json"):
+    for name in ("manifest.json", "evaluation.json", "metrics.jsonl", "selections.jsonl",
+                 "config.json"):
         assert (run_dir / name).read_text() == (reference / name).read_text(), name
 
 
-@pytest.mark.xdist_group("single-process-reference")  # one reference run per test session
-def test_two_processes_train_the_single_process_zoo(tmp_path, single):
+@pytest.mark.xdist_group(SMALL_ZOO_GROUP)
+def test_two_processes_train_the_single_process_zoo(tmp_path, small_zoo):
     """Two processes of one device each form the same two-device mesh as one process with two
     devices: the same padding, the same phase-2 groups, the same per-device programs."""
-    _, out1 = _finished(_two_processes(tmp_path / "multi"))
+    _, out1 = finished(_two_processes(tmp_path / "multi"))
     assert "process 1: base chunk 1/2" in out1 and "process 1: finetune chunk 2/2" in out1
-    _assert_same_zoo(tmp_path / "multi", single)
+    _assert_same_zoo(tmp_path / "multi", small_zoo)
 
 
-@pytest.mark.xdist_group("single-process-reference")
-def test_a_killed_process_and_a_resume_of_both_finish_the_same_zoo(tmp_path, single):
+@pytest.mark.xdist_group(SMALL_ZOO_GROUP)
+def test_a_killed_process_and_a_resume_of_both_finish_the_same_zoo(tmp_path, small_zoo):
     """Process 1 is killed after phase 2's first chunk (a checkpoint every chunk); process 0
     then stops with one line instead of waiting for its peer for ever; both restarted with
     --resume finish the zoo of the uninterrupted run."""
@@ -149,5 +116,5 @@ def test_a_killed_process_and_a_resume_of_both_finish_the_same_zoo(tmp_path, sin
     assert first.returncode == cluster.LOST_PEER_STATUS, err[-2000:]
     assert err.count("\n") == 1 and "lost a peer process" in err and "--resume" in err, err
     assert (run_dir / "checkpoints" / "finetune").is_dir()
-    _finished(_two_processes(run_dir, "--resume"))
-    _assert_same_zoo(run_dir, single)
+    finished(_two_processes(run_dir, "--resume"))
+    _assert_same_zoo(run_dir, small_zoo)

@@ -1,25 +1,19 @@
 """Phase 2's multi-head learner on relabelled transitions: the relabelled rewards are the env's
-rewards, the heads are plain MLPs, every head learns its own reward, and a quick zoo run gives
+rewards, the heads are plain MLPs, every head learns its own reward, and a small zoo run gives
 variants that differ in weights and in how they drive."""
 
 from __future__ import annotations
-
-import subprocess
-import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import SMALL_ZOO_GROUP
 
 import jaxcross
 from jaxcross.core.presets import make_params, variant_grid
 from jaxcross.core.types import stack_params
 from jaxcross.learn import dqn, relabel, sharding, trainer
-
-ROOT = Path(__file__).resolve().parents[1]
-
 
 _RESET = jax.jit(jax.vmap(jaxcross.reset_to, in_axes=(0, None, 0)))
 _STEP = jax.jit(jax.vmap(jaxcross.step, in_axes=(0, 0, 0, None)))
@@ -142,17 +136,12 @@ def test_every_head_learns_from_the_shared_stream_and_the_heads_diverge():
     assert np.abs(torso_moved).max() > 1e-4
 
 
-def test_quick_zoo_variants_differ_in_weights_and_trajectories(tmp_path):
-    run = tmp_path / "run"
-    # the quick run, with the fewest selection and evaluation episodes (they are not tested here)
-    result = subprocess.run([sys.executable, "train.py", "--quick", "--out", str(run),
-                             "--select-episodes", "2", "--eval-episodes", "2",
-                             "--suite-episodes", "1", "--no-progress"],
-                            cwd=ROOT, capture_output=True, text=True, timeout=900)
-    assert result.returncode == 0, result.stderr[-3000:]
+@pytest.mark.xdist_group(SMALL_ZOO_GROUP)
+def test_small_zoo_variants_differ_in_weights_and_trajectories(small_zoo):
+    """Opposite corners of the θ grid, trained by a real (small) two-phase run."""
     from jaxcross.zoo import load
 
-    zoo = load(run)
+    zoo = load(small_zoo)
     a, b = zoo.model("0.33_0.33_0.33"), zoo.model("3.0_3.0_3.0")
     i, j = zoo.names.index("0.33_0.33_0.33"), zoo.names.index("3.0_3.0_3.0")
     last = f"layer{len(zoo.network['layers']) - 2}.weight"

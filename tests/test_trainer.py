@@ -239,6 +239,11 @@ def test_two_device_sharding_equals_one_device(tmp_path):
         np.testing.assert_allclose(one[k], two[k], rtol=1e-4, atol=1e-6, err_msg=k)
 
 
+def _all_safe(score) -> runner.Selection:
+    score = np.asarray(score, np.float32)
+    return runner.Selection(score, np.ones(score.shape, bool), {})
+
+
 def test_selection_keeps_each_models_best_scoring_weights(tmp_path):
     """A selector that prefers model 0's first snapshot and every other model's latest: the
     kept weights are model 0's first snapshot (not its starting weights) and the others'
@@ -250,7 +255,7 @@ def test_selection_keeps_each_models_best_scoring_weights(tmp_path):
     def select(online):
         calls.append(1)
         n = len(NAMES)
-        return np.array([-len(calls)] + [len(calls)] * (n - 1), np.float32)
+        return _all_safe([-len(calls)] + [len(calls)] * (n - 1))
 
     trained, kept = runner.run_phase("base", models, params, CFG, model_names=NAMES,
                                      run_dir=tmp_path, checkpoint_every_s=1e9, resume=False,
@@ -266,6 +271,45 @@ def test_selection_keeps_each_models_best_scoring_weights(tmp_path):
         np.testing.assert_array_equal(got[1:], last[1:])
         assert not np.array_equal(got[0], start[0])  # a trained snapshot, not the start
         assert not np.array_equal(got[0], last[0])  # the first snapshot, not the last
+
+
+def test_safe_snapshots_come_first_and_the_start_is_only_a_fallback(tmp_path):
+    """With the starting weights as a fallback, per model (selections at chunks 0, 8, 16):
+    0 is safe only at the start → the start; 1 is safe at the start (score 100) and at chunk 8
+    (score −100), unsafe at 16 (score 1,000) → chunk 8's, since a safe trained snapshot beats
+    the safe start and every unsafe one whatever the scores; 2 is never safe → its highest
+    score (the start's); 3 and 4 are always safe with rising scores → the final weights. Every
+    selection is logged in selections.jsonl."""
+    models, params = _fresh()
+    seen = []
+    score = np.array([[0, 100, 5, 0, 0], [0, -100, 1, 1, 1], [0, 1000, 3, 2, 2]], np.float32)
+    safe = np.array([[1, 1, 0, 1, 1], [0, 1, 0, 1, 1], [0, 0, 0, 1, 1]], bool)
+
+    def select(online):
+        k = len(seen)
+        seen.append(jax.device_get(online))
+        rate = score[k].astype(np.float64) / 1e4
+        return runner.Selection(score[k], safe[k], {"collision_rate": rate})
+
+    trained, kept = runner.run_phase("base", models, params, CFG, model_names=NAMES,
+                                     run_dir=tmp_path, checkpoint_every_s=1e9, resume=False,
+                                     progress=False, select=select, selections=2,
+                                     start_is_fallback=True, learner=LEARNER)
+    assert len(seen) == 3
+    want = [0, 1, 0, 2, 2]  # which selection's weights each model keeps
+    for leaf, *snapshots in zip(jax.tree.leaves(kept), *map(jax.tree.leaves, seen),
+                                strict=True):
+        for model, k in enumerate(want):
+            np.testing.assert_array_equal(np.asarray(leaf)[model],
+                                          np.asarray(snapshots[k])[model])
+    assert not np.array_equal(jax.tree.leaves(seen[0])[0][1], jax.tree.leaves(seen[1])[0][1])
+    rows = [json.loads(line) for line in (tmp_path / runner.SELECTIONS).read_text().splitlines()]
+    assert [(r["chunk"], r["model"]) for r in rows] == [
+        (c, m) for c in (0, 8, 16) for m in NAMES]
+    by = {(r["chunk"], r["model"]): r for r in rows}
+    assert by[(8, "theta")] == {"phase": "base", "model": "theta", "chunk": 8, "score": -100.0,
+                                "safe": True, "kept": True, "collision_rate": -0.01}
+    assert by[(16, "theta")]["kept"] is False and by[(16, "seed1")]["kept"] is False
 
 
 def test_the_fixed_rewards_finite_collision_is_learned_unclipped():

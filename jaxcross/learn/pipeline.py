@@ -76,23 +76,34 @@ def _keys(seed: int, phase: int, specs: list[ModelSpec]) -> jax.Array:
 
 def _selector(cfg, params):
     """Scores stacked online weights by greedy play on held-out episodes (a seed the final
-    evaluation does not use), under each model's own reward; None when switched off."""
+    evaluation does not use), under each model's own reward (a ``runner.Selection``); None when
+    switched off."""
     if cfg.select_episodes <= 0:
         return None
 
-    def score(online) -> np.ndarray:
+    def score(online) -> runner.Selection:
         layers = stacked_layers(to_zoo_layers(sharding.gather(online)))
         metrics = evaluate_layers(layers, jax.numpy.asarray(dqn.INPUT_SHIFT),
                                   jax.numpy.asarray(dqn.INPUT_SCALE), params,
                                   episodes=cfg.select_episodes, seed=cfg.seed + 2,
                                   models_per_batch=len(layers[0][0]))
-        return np.array([snapshot_score(m) for m in metrics])
+        logged = {k: np.array([m[k] for m in metrics], np.float64) for k in SELECTION_LOGGED}
+        return runner.Selection(np.array([snapshot_score(m) for m in metrics]),
+                                np.array([snapshot_safe(m) for m in metrics]), logged)
 
     return score
 
 
+SELECTION_LOGGED = ("goal_rate", "collision_rate", "timeout_rate", "mean_return_no_collision")
+"""The selection episodes' metrics that ``selections.jsonl`` records beside each score."""
 SAFE_COLLISIONS, SAFE_TIMEOUTS = 0.01, 0.02
 UNSAFE_PENALTY = 1e6
+
+
+def snapshot_safe(metrics: dict) -> bool:
+    """Within the selection's safety gates: collision rate ≤ 1%, time-outs ≤ 2%."""
+    return bool(metrics["collision_rate"] <= SAFE_COLLISIONS
+                and metrics["timeout_rate"] <= SAFE_TIMEOUTS)
 
 
 def snapshot_score(metrics: dict) -> float:
@@ -148,13 +159,15 @@ def drive_logits(specs: list[ModelSpec], real: int, fixed_share: float,
 
 def _better_fixed(cfg, from_scratch, head):
     """The exported fixed-reward model: phase 1's (trained from scratch) or phase 2's fixed
-    head on the shared torso, whichever scores higher on the held-out selection episodes."""
+    head on the shared torso: a safe one before an unsafe one, then the higher score on the
+    held-out selection episodes."""
     if cfg.select_episodes <= 0:
         return head
     spec = ModelSpec("fixed", "fixed", (0, 0, 0))
     both = jax.tree.map(lambda a, b: np.stack([a, b]), from_scratch, head)
-    scores = _selector(cfg, _params([spec, spec], cfg))(both)
-    return head if scores[1] >= scores[0] else from_scratch
+    chosen = _selector(cfg, _params([spec, spec], cfg))(both)
+    rank = [(bool(chosen.safe[i]), float(chosen.score[i])) for i in (0, 1)]
+    return head if rank[1] >= rank[0] else from_scratch
 
 
 def to_zoo_layers(online) -> dict[str, np.ndarray]:
@@ -198,8 +211,8 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     models, params, flat = head_groups(cfg, ft_cfg, head_specs, base_online)
     select = _selector(cfg, flat)
     _, kept = runner.run_phase("finetune", models, params, ft_cfg,
-                               model_names=[s.name for s in head_specs],
-                               select=select, learner=relabel.LEARNER, **common)
+                               model_names=[s.name for s in head_specs], select=select,
+                               start_is_fallback=True, learner=relabel.LEARNER, **common)
     variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), kept)
     fixed_head = jax.tree.map(lambda x: np.asarray(x[len(variant_specs)]), kept)
     fixed_online = _better_fixed(cfg, fixed_online, fixed_head)

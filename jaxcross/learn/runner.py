@@ -17,6 +17,7 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import numpy as np
@@ -27,6 +28,21 @@ from jaxcross.io import atomic_write
 from jaxcross.learn import sharding, trainer
 
 CHECKPOINTS = "checkpoints"  # the run folder's subfolder of phase checkpoints
+SELECTIONS = "selections.jsonl"  # the run folder's log of every best-weights selection
+
+
+class Selection(NamedTuple):
+    """What a selector says of stacked weights, per model: a score (higher is better), whether
+    the snapshot is within the safety gates, and metrics logged beside them in ``SELECTIONS``."""
+
+    score: np.ndarray  # float[M]
+    safe: np.ndarray  # bool[M]
+    metrics: dict[str, np.ndarray]  # name → float[M]
+
+
+UNSAFE, SAFE_START, SAFE_TRAINED = 0, 1, 2
+"""Tiers of a candidate snapshot, compared before scores: any safe trained snapshot beats the
+safe starting weights, which beat every unsafe snapshot."""
 
 
 def is_writer() -> bool:
@@ -122,6 +138,7 @@ def run_phase(
     on_chunk: Callable[[int], None] | None = None,
     select: Callable[[object], np.ndarray] | None = None,
     selections: int = 8,
+    start_is_fallback: bool = False,
     learner: trainer.Learner = trainer.PER_MODEL,
 ):
     """Train stacked ``models`` for ``cfg.iterations``; returns the trained models and, per
@@ -132,23 +149,26 @@ def run_phase(
     from its latest checkpoint (and rows written after it are dropped, so the log has no
     duplicates).
 
-    With ``select`` (stacked online weights → one score per model, higher is better), the
-    weights are scored ``selections`` times, evenly spaced (the last at the end), and each model
-    keeps its best-scoring snapshot: DQN's greedy quality wanders from update to update, and
-    this is the usual best-model selection on held-out episodes. The starting weights are not
-    candidates, so a fine-tuned variant is always a fine-tuned model, never a copy of its
-    start. Without ``select`` the final weights are kept.
+    With ``select`` (stacked online weights → a ``Selection``), the weights are scored
+    ``selections`` times, evenly spaced (the last at the end), and each model keeps its best
+    snapshot, safe ones first, then by score: DQN's greedy quality wanders from update to update,
+    and this is the usual best-model selection on held-out episodes. With ``start_is_fallback``
+    the starting weights are scored too, as a fallback only: they are kept where no trained
+    snapshot is safe and they are, so a fine-tuned model is a copy of its start only where
+    fine-tuning never gave a safe one. Every selection is logged, one row per model, to
+    ``run_dir/selections.jsonl``. Without ``select`` the final weights are kept.
     """
     mesh = sharding.model_mesh()
     chunks = max(1, cfg.iterations // cfg.chunk_iterations)
     select_every = max(1, chunks // max(1, selections))
     writer = is_writer()
-    metrics_path = run_dir / "metrics.jsonl"
+    metrics_path, selections_path = run_dir / "metrics.jsonl", run_dir / SELECTIONS
     start = 0
     nets = sharding.gather(learner.nets(models))
     count = jax.tree.leaves(nets)[0].shape[0]
     carry = {"models": sharding.shard_models(models, mesh), "best_online": nets,
-             "best_score": np.full(count, -np.inf, np.float32)}
+             "best_score": np.full(count, -np.inf, np.float32),
+             "best_tier": np.full(count, UNSAFE, np.int32)}
     ckpt = PhaseCheckpoints(run_dir / CHECKPOINTS / name)
     latest = ckpt.latest() if resume else None
     if latest is not None:
@@ -159,7 +179,21 @@ def run_phase(
         carry = ckpt.restore(start, carry)
     if resume and writer:  # with or without a checkpoint: rows a killed run logged after it go
         _truncate_metrics(metrics_path, name, start)
+        # without a checkpoint, the starting weights' selection (chunk 0) is made again
+        _truncate_metrics(selections_path, name, start if latest is not None else -1)
     models = carry["models"]
+
+    def keep_best(carry, models, chunk: int, trained: bool) -> dict:
+        carry, rows = _keep_best(carry, learner.nets(models), select, trained)
+        if writer:
+            with open(selections_path, "a") as log:
+                log.writelines(json.dumps({"phase": name, "model": model, "chunk": chunk,
+                                           **{k: _json_value(v[i]) for k, v in rows.items()}})
+                               + "\n" for i, model in enumerate(model_names))
+        return carry
+
+    if select is not None and start_is_fallback and latest is None:
+        carry = keep_best(carry, models, 0, trained=False)
     params = sharding.shard_models(params, mesh)
     chunk_fn = learner.make_chunk(cfg, mesh)
     steps_per_chunk = cfg.chunk_iterations * cfg.envs_per_model
@@ -183,7 +217,7 @@ def run_phase(
             bar.set_postfix(_live_metrics(report, len(model_names)))
             bar.update(1)
             if select is not None and ((c + 1) % select_every == 0 or c + 1 == chunks):
-                carry = _keep_best(carry, learner.nets(models), select)
+                carry = keep_best(carry, models, c + 1, trained=True)
             carry["models"] = models
             if on_chunk is not None:
                 on_chunk(c + 1)
@@ -198,15 +232,21 @@ def run_phase(
     return models, kept
 
 
-def _keep_best(carry: dict, online, select) -> dict:
-    """Per model, keep ``online`` where it scores above the best so far."""
-    score = np.asarray(select(online), np.float32)
-    old_score = np.asarray(carry["best_score"])
-    better = score > old_score
+def _keep_best(carry: dict, online, select, trained: bool) -> tuple[dict, dict]:
+    """Per model, keep ``online`` where it beats the best so far (a higher tier, or the same
+    tier and a higher score); the carry and the selection's per-model rows (metrics, score,
+    tier, whether it was kept)."""
+    chosen = select(online)
+    score = np.asarray(chosen.score, np.float32)
+    tier = np.where(chosen.safe, SAFE_TRAINED if trained else SAFE_START, UNSAFE).astype(np.int32)
+    old_score, old_tier = np.asarray(carry["best_score"]), np.asarray(carry["best_tier"])
+    better = (tier > old_tier) | ((tier == old_tier) & (score > old_score))
     pick = lambda new, old: np.where(  # noqa: E731
         better.reshape(-1, *([1] * (np.ndim(new) - 1))), np.asarray(new), np.asarray(old))
     best = jax.tree.map(pick, sharding.gather(online), carry["best_online"])
-    return {**carry, "best_online": best, "best_score": np.maximum(score, old_score)}
+    rows = {**chosen.metrics, "score": score, "safe": np.asarray(chosen.safe), "kept": better}
+    return {**carry, "best_online": best, "best_score": np.where(better, score, old_score),
+            "best_tier": np.where(better, tier, old_tier)}, rows
 
 
 def _agreed(due: bool) -> bool:
@@ -233,6 +273,11 @@ def _live_metrics(report: dict, n: int) -> dict[str, str]:
 def _json_number(x):
     x = float(x)
     return None if not np.isfinite(x) else x
+
+
+def _json_value(x):
+    """A logged per-model value: booleans as such, numbers as ``_json_number``."""
+    return bool(x) if isinstance(x, (bool, np.bool_)) else _json_number(x)
 
 
 def _truncate_metrics(path: Path, phase: str, chunk: int) -> None:
