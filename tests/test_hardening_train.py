@@ -122,20 +122,28 @@ def _counting_learner() -> trainer.Learner:
                            take_stats=lambda m: (m, report), nets=lambda m: m["online"])
 
 
+def _select(online) -> runner.Selection:
+    w = np.asarray(online["w"]).sum(axis=1)
+    return runner.Selection(w, np.ones(w.shape, bool), {})
+
+
 def _phase(run_dir: Path, *, resume: bool, stop_after: int | None = None):
+    """Every chunk a selection, the starting weights a fallback candidate too."""
     models = {"online": {"w": jnp.zeros((2, 3))}}
 
     def on_chunk(c):
         if c == stop_after:
             raise KeyboardInterrupt  # killed after this chunk's metrics rows
 
+    chunks = CFG.iterations // CFG.chunk_iterations
     return runner.run_phase("base", models, jnp.zeros((2, 1)), CFG, model_names=NAMES,
                             run_dir=run_dir, checkpoint_every_s=1e9, resume=resume,
-                            progress=False, on_chunk=on_chunk, learner=_counting_learner())
+                            progress=False, on_chunk=on_chunk, learner=_counting_learner(),
+                            select=_select, selections=chunks, start_is_fallback=True)
 
 
-def _metric_keys(run_dir: Path) -> list[tuple]:
-    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+def _metric_keys(run_dir: Path, log: str = "metrics.jsonl") -> list[tuple]:
+    rows = [json.loads(line) for line in (run_dir / log).read_text().splitlines()]
     return [(r["phase"], r["model"], r["chunk"]) for r in rows]
 
 
@@ -145,10 +153,14 @@ def test_resume_after_a_kill_before_the_first_checkpoint_logs_every_row_once(tmp
         _phase(tmp_path, resume=False, stop_after=3)
     assert runner.PhaseCheckpoints(tmp_path / "checkpoints" / "base").latest() is None
     assert len(_metric_keys(tmp_path)) == 3 * len(NAMES)
-    trained, _ = _phase(tmp_path, resume=True)
+    assert len(_metric_keys(tmp_path, runner.SELECTIONS)) == 4 * len(NAMES)  # chunks 0..3
+    trained, kept = _phase(tmp_path, resume=True)
     np.testing.assert_array_equal(np.asarray(trained["online"]["w"]), chunks)  # from scratch
+    np.testing.assert_array_equal(np.asarray(kept["w"]), chunks)  # the best: the last
     keys = _metric_keys(tmp_path)
     assert len(keys) == len(set(keys)) == chunks * len(NAMES)
+    selected = _metric_keys(tmp_path, runner.SELECTIONS)  # the start's selection once too
+    assert len(selected) == len(set(selected)) == (chunks + 1) * len(NAMES)
     assert not (tmp_path / "metrics.jsonl.tmp").exists()
 
 
