@@ -277,8 +277,9 @@ def test_safe_snapshots_come_first_and_the_start_is_only_a_fallback(tmp_path):
     """With the starting weights as a fallback, per model (selections at chunks 0, 8, 16):
     0 is safe only at the start → the start; 1 is safe at the start (score 100) and at chunk 8
     (score −100), unsafe at 16 (score 1,000) → chunk 8's, since a safe trained snapshot beats
-    the safe start and every unsafe one whatever the scores; 2 is never safe → its highest
-    score (the start's); 3 and 4 are always safe with rising scores → the final weights. Every
+    the safe start and every unsafe one whatever the scores; 2 is never safe → its best
+    trained snapshot (chunk 16's score 3), not the start's higher 5, since an unsafe start is
+    no fallback; 3 and 4 are always safe with rising scores → the final weights. Every
     selection is logged in selections.jsonl."""
     models, params = _fresh()
     seen = []
@@ -296,7 +297,7 @@ def test_safe_snapshots_come_first_and_the_start_is_only_a_fallback(tmp_path):
                                      progress=False, select=select, selections=2,
                                      start_is_fallback=True, learner=LEARNER)
     assert len(seen) == 3
-    want = [0, 1, 0, 2, 2]  # which selection's weights each model keeps
+    want = [0, 1, 2, 2, 2]  # which selection's weights each model keeps
     for leaf, *snapshots in zip(jax.tree.leaves(kept), *map(jax.tree.leaves, seen),
                                 strict=True):
         for model, k in enumerate(want):
@@ -309,7 +310,7 @@ def test_safe_snapshots_come_first_and_the_start_is_only_a_fallback(tmp_path):
     by = {(r["chunk"], r["model"]): r for r in rows}
     assert by[(8, "theta")] == {"phase": "base", "model": "theta", "chunk": 8, "score": -100.0,
                                 "safe": True, "kept": True, "collision_rate": -0.01}
-    assert by[(16, "theta")]["kept"] is False and by[(16, "seed1")]["kept"] is False
+    assert by[(16, "theta")]["kept"] is False and by[(8, "seed1")]["kept"] is True
 
 
 def test_the_fixed_rewards_finite_collision_is_learned_unclipped():

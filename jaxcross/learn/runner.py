@@ -40,9 +40,10 @@ class Selection(NamedTuple):
     metrics: dict[str, np.ndarray]  # name → float[M]
 
 
-UNSAFE, SAFE_START, SAFE_TRAINED = 0, 1, 2
+UNSAFE_START, UNSAFE, SAFE_START, SAFE_TRAINED = 0, 1, 2, 3
 """Tiers of a candidate snapshot, compared before scores: any safe trained snapshot beats the
-safe starting weights, which beat every unsafe snapshot."""
+safe starting weights, which beat every unsafe trained snapshot; unsafe starting weights come
+last (an unsafe start is no fallback)."""
 
 
 def is_writer() -> bool:
@@ -155,8 +156,8 @@ def run_phase(
     and this is the usual best-model selection on held-out episodes. With ``start_is_fallback``
     the starting weights are scored too, as a fallback only: they are kept where no trained
     snapshot is safe and they are, so a fine-tuned model is a copy of its start only where
-    fine-tuning never gave a safe one. Every selection is logged, one row per model, to
-    ``run_dir/selections.jsonl``. Without ``select`` the final weights are kept.
+    fine-tuning never gave a safe one and the start is safe. Every selection is logged, one row
+    per model, to ``run_dir/selections.jsonl``. Without ``select`` the final weights are kept.
     """
     mesh = sharding.model_mesh()
     chunks = max(1, cfg.iterations // cfg.chunk_iterations)
@@ -168,7 +169,7 @@ def run_phase(
     count = jax.tree.leaves(nets)[0].shape[0]
     carry = {"models": sharding.shard_models(models, mesh), "best_online": nets,
              "best_score": np.full(count, -np.inf, np.float32),
-             "best_tier": np.full(count, UNSAFE, np.int32)}
+             "best_tier": np.full(count, UNSAFE_START, np.int32)}
     ckpt = PhaseCheckpoints(run_dir / CHECKPOINTS / name)
     latest = ckpt.latest() if resume else None
     if latest is not None:
@@ -238,7 +239,8 @@ def _keep_best(carry: dict, online, select, trained: bool) -> tuple[dict, dict]:
     tier, whether it was kept)."""
     chosen = select(online)
     score = np.asarray(chosen.score, np.float32)
-    tier = np.where(chosen.safe, SAFE_TRAINED if trained else SAFE_START, UNSAFE).astype(np.int32)
+    tier = np.where(chosen.safe, SAFE_TRAINED if trained else SAFE_START,
+                    UNSAFE if trained else UNSAFE_START).astype(np.int32)
     old_score, old_tier = np.asarray(carry["best_score"]), np.asarray(carry["best_tier"])
     better = (tier > old_tier) | ((tier == old_tier) & (score > old_score))
     pick = lambda new, old: np.where(  # noqa: E731
