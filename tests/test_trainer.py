@@ -92,14 +92,16 @@ def _flat(tree):
     return np.concatenate([np.ravel(x) for x in jax.tree.leaves(tree)])
 
 
-def test_short_training_run_improves_the_base_models_return(straight):
+def test_short_training_run_fits_every_models_td_targets(straight):
+    """Every model's TD loss falls by far more than tenfold from its first chunk of updates to
+    its last chunks (about 0.05–0.07 → 1e-4 on two CPUs). The greedy return is no test at
+    this budget (4,000 iterations of 8 envs): the same run improved it on one CPU (about
+    −1063 → −1008) and not on another (−994 → −1701), float rounding alone apart; the zoo's
+    driving is graded by ``benchmarks/zoo_quality.py``."""
     run_dir, _ = straight
-    rows = [r for r in _rows(run_dir) if r["model"] == "base" and r["episodes"] > 0]
-    mean = lambda rs: np.average([r["mean_return"] for r in rs],  # noqa: E731
-                                 weights=[r["episodes"] for r in rs])
-    early, late = mean(rows[:3]), mean(rows[-4:])
-    # Deterministic on one device (fixed keys); observed about -1063 -> -1008 here.
-    assert late > early + 25, (early, late)
+    for name in NAMES:
+        losses = [r["loss"] for r in _rows(run_dir) if r["model"] == name]
+        assert np.median(losses[-4:]) < losses[0] / 10, (name, losses)
 
 
 def test_variants_really_differ_inside_the_vmapped_run(straight):
