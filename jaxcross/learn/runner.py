@@ -137,7 +137,7 @@ def run_phase(
     resume: bool,
     progress: bool = True,
     on_chunk: Callable[[int], None] | None = None,
-    select: Callable[[object], np.ndarray] | None = None,
+    select: Callable[[object], Selection] | None = None,
     selections: int = 8,
     start_is_fallback: bool = False,
     learner: trainer.Learner = trainer.PER_MODEL,
@@ -235,8 +235,8 @@ def run_phase(
 
 def _keep_best(carry: dict, online, select, trained: bool) -> tuple[dict, dict]:
     """Per model, keep ``online`` where it beats the best so far (a higher tier, or the same
-    tier and a higher score); the carry and the selection's per-model rows (metrics, score,
-    tier, whether it was kept)."""
+    tier and a higher score); the carry and the selection's per-model rows (its metrics, score,
+    safe, and whether it was kept)."""
     chosen = select(online)
     score = np.asarray(chosen.score, np.float32)
     tier = np.where(chosen.safe, SAFE_TRAINED if trained else SAFE_START,
