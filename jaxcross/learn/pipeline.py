@@ -100,10 +100,15 @@ SAFE_COLLISIONS, SAFE_TIMEOUTS = 0.01, 0.02
 UNSAFE_PENALTY = 1e6
 
 
+def _excess(metrics: dict) -> float:
+    """How far a snapshot's selection episodes are beyond the safety gates (0 within them)."""
+    return (max(0.0, metrics["collision_rate"] - SAFE_COLLISIONS)
+            + max(0.0, metrics["timeout_rate"] - SAFE_TIMEOUTS))
+
+
 def snapshot_safe(metrics: dict) -> bool:
     """Within the selection's safety gates: collision rate ≤ 1%, time-outs ≤ 2%."""
-    return bool(metrics["collision_rate"] <= SAFE_COLLISIONS
-                and metrics["timeout_rate"] <= SAFE_TIMEOUTS)
+    return _excess(metrics) == 0.0
 
 
 def snapshot_score(metrics: dict) -> float:
@@ -115,9 +120,7 @@ def snapshot_score(metrics: dict) -> float:
     least would win, and the variants would stay copies of the base."""
     style = metrics["mean_return_no_collision"]
     style = -UNSAFE_PENALTY if not np.isfinite(style) else style
-    excess = (max(0.0, metrics["collision_rate"] - SAFE_COLLISIONS)
-              + max(0.0, metrics["timeout_rate"] - SAFE_TIMEOUTS))
-    return float(style - UNSAFE_PENALTY * excess)
+    return float(style - UNSAFE_PENALTY * _excess(metrics))
 
 
 FIXED_HEAD = "fixed#head"  # the fixed reward's phase-2 head, in metrics.jsonl
