@@ -64,6 +64,12 @@ class LearnerConfig:
     """Share of ``iterations`` over which ε decays."""
     softmax_exploration: bool = False
     max_hold: int = 1
+    random_starts: float = 0.0
+    """Share of training episodes that start with the car at a random place on the road
+    (``jaxcross.learn.starts``)."""
+    average_iterations: int = 0
+    """Time constant of the moving average of the online weights that is scored, kept and
+    exported (``trainer.moving_average``; 0 = the online weights)."""
     reward_scale: float = 0.01
     reward_floor: float = -4_000.0
     """−∞ (the reference collision) is replaced by this, before scaling."""
@@ -107,6 +113,17 @@ class PhaseConfig:
     plain ε-greedy. Long straight drives find the fixed reward's sparse goal in phase 1, and in
     phase 2 risky exploratory drives keep collisions in the fresh buffers, so fine-tuning does
     not forget why the base model avoids the pedestrian."""
+    random_starts: float = 0.0
+    """Share of the phase's training episodes that start with the car at a random place on the
+    road, off its usual path (exploring starts, ``jaxcross.learn.starts``): the states a car
+    reaches after swerving are then in the replay buffer with their true returns, instead of
+    being guessed (the base model once dithered 1–3 px outside the goal for 300 steps).
+    Evaluation always starts where the preset says."""
+    average_iterations: int = 0
+    """The weights each model is scored, kept and exported by are an exponential moving
+    average of its online weights with this time constant, in iterations (0 = the online
+    weights): a DQN's greedy driving wanders from update to update, and the average smooths
+    it out."""
 
 
 @dataclass(frozen=True)
@@ -157,11 +174,13 @@ class TrainConfig:
     hidden: tuple[int, ...] = (64, 64)
     """Hidden layer widths of the Q-network MLP (the original: 64, 64)."""
     base: PhaseConfig = PhaseConfig(iterations=150_000, envs=16, batch=256, updates=2, lr=5e-4,
-                                    lr_end=5e-5, max_hold=100)
+                                    lr_end=5e-5, max_hold=100, random_starts=0.3,
+                                    average_iterations=5_000)
     """Phase 1: the base shaped model and the fixed model, from scratch (ε decays from 1.0
     over its first 20%)."""
     finetune: FinetuneConfig = FinetuneConfig(iterations=40_000, envs=64, batch=256, updates=1,
-                                              lr=2e-4, lr_end=2e-5, max_hold=100)
+                                              lr=2e-4, lr_end=2e-5, max_hold=100,
+                                              random_starts=0.3, average_iterations=5_000)
     """Phase 2: every variant fine-tuned from the base model, as a head of a multi-head network
     per group."""
     buffer_size: int = 131_072
@@ -233,7 +252,8 @@ class TrainConfig:
             chunk_iterations=min(self.chunk_iterations, phase.iterations),
             envs_per_model=phase.envs, batch_size=phase.batch,
             updates_per_iteration=phase.updates, lr=phase.lr, lr_end=phase.lr_end,
-            max_hold=phase.max_hold, **own)
+            max_hold=phase.max_hold, random_starts=phase.random_starts,
+            average_iterations=phase.average_iterations, **own)
 
     def value(self, path: str):
         """The setting at a dotted path, e.g. ``cfg.value("base.iterations")``."""
@@ -292,7 +312,8 @@ def named(path: str) -> str:
 
 _FLAGS = {"base.lr": "--lr", "base.lr_end": "--lr-end"}
 QUICK = {"base.iterations": 3_000, "finetune.iterations": 1_000, "finetune.envs": 16,
-         "finetune.warmup": 100, "buffer_size": 8_192, "eval_episodes": 50,
+         "finetune.warmup": 100, "base.average_iterations": 300,
+         "finetune.average_iterations": 100, "buffer_size": 8_192, "eval_episodes": 50,
          "suite_episodes": 10, "chunk_iterations": 250, "select_episodes": 8, "selections": 2}
 """What ``--quick`` (``TrainConfig.quick``) changes."""
 
@@ -303,7 +324,8 @@ _PROBABILITY = (lambda v: 0 <= v <= 1, "in [0, 1]")
 _RATE = (lambda v: 0 < v <= 1, "in (0, 1]")
 _PHASE = {"iterations": _AT_LEAST_1, "envs": _AT_LEAST_1, "batch": _AT_LEAST_1,
           "updates": _AT_LEAST_1, "lr": _POSITIVE, "lr_end": _AT_LEAST_0,
-          "max_hold": _AT_LEAST_1}
+          "max_hold": _AT_LEAST_1, "random_starts": _PROBABILITY,
+          "average_iterations": _AT_LEAST_0}
 RANGES = {
     "seed": (lambda v: 0 <= v < 2**31, "in [0, 2**31)"),
     "seeds_per_variant": _AT_LEAST_1,
@@ -374,7 +396,8 @@ def load_config(path: Path) -> TrainConfig:
         raise ValueError(f"{path}: {err}") from None
 
 
-ADDED = {"finetune.action_gap": 0.0}
+ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random_starts": 0.0,
+         "base.average_iterations": 0, "finetune.average_iterations": 0}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 

@@ -41,6 +41,7 @@ from jaxcross.core.reward import RewardTerms, step_reward
 from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
 from jaxcross.learn import dqn
 from jaxcross.learn.sharding import gather
+from jaxcross.learn.starts import START_DRAWS, explore_starts
 from jaxcross.learn.trainer import (
     Learner,
     LearnerConfig,
@@ -49,6 +50,7 @@ from jaxcross.learn.trainer import (
     learn,
     learning_reward,
     make_optimizer,
+    moving_average,
     nstep_rows,
 )
 
@@ -85,6 +87,7 @@ class GroupState:
 
     online: dict  # {"torso": flax Dense params, "heads": {"kernel" [H, 64, 25], "bias" [H, 25]}}
     target: dict
+    average: dict  # what is scored, kept and exported (``trainer.moving_average``)
     opt_state: optax.OptState
     buffer: LabelledBuffer
     env_state: EnvState
@@ -172,7 +175,8 @@ def init_group(key, params: EnvParams, cfg: LearnerConfig, online: dict,
     obs, env_state = jax.vmap(reset, in_axes=(0, None))(jax.random.split(k_env, e), env_params)
     zero = jnp.zeros((), jnp.float32)
     return GroupState(
-        online=online, target=online, opt_state=make_optimizer(cfg).init(online),
+        online=online, target=online, average=online,
+        opt_state=make_optimizer(cfg).init(online),
         buffer=buffer, env_state=env_state, obs=obs,
         head=jax.random.categorical(k_head, drive_logits, shape=(e,)), drive_logits=drive_logits,
         episode_return=jnp.zeros(e, jnp.float32), hold_action=jnp.zeros(e, jnp.int32),
@@ -230,6 +234,10 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
     draws = uniform(k_env, (e, AUTO_RESET_DRAWS))
     obs, env_state, _, terminated, truncated, info = jax.vmap(
         step_auto_with_draws, in_axes=(0, 0, 0, None))(g.env_state, action, draws, env_params)
+    if cfg.random_starts > 0:
+        env_state, obs = explore_starts(uniform(jax.random.fold_in(k_env, 1), (e, START_DRAWS)),
+                                        env_state, obs, terminated | truncated,
+                                        cfg.random_starts)
     terms = jnp.stack([info["speed_term"], info["position_term"], info["steering_term"]], -1)
     flags = jnp.stack([info["collision"], info["offroad"], info["goal"]], -1)
     direction = g.env_state.direction
@@ -261,6 +269,7 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
     new_head = jnp.where(done, jax.random.categorical(k_head, g.drive_logits, shape=(e,)), g.head)
     return g.replace(
         online=done_learning.online, target=done_learning.target,
+        average=moving_average(g.average, done_learning.online, cfg),
         opt_state=done_learning.opt_state, buffer=buffer, env_state=env_state,
         obs=obs, head=new_head, episode_return=jnp.where(done, 0.0, ep_return),
         hold_action=hold_action, hold_left=jnp.where(done, 0, hold_left), key=key,
@@ -311,7 +320,7 @@ def take_stats(groups: GroupState) -> tuple[GroupState, dict[str, np.ndarray]]:
 
 def group_nets(groups: GroupState) -> dict:
     """Every head's MLP in flax layout, flattened group-major to one leading axis."""
-    nets = jax.vmap(head_nets)(groups.online)
+    nets = jax.vmap(head_nets)(groups.average)
     return jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), nets)
 
 

@@ -25,6 +25,7 @@ from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
 from jaxcross.learn import dqn
 from jaxcross.learn.config import LearnerConfig
 from jaxcross.learn.sharding import gather
+from jaxcross.learn.starts import START_DRAWS, explore_starts
 
 
 class Buffer(NamedTuple):
@@ -57,6 +58,7 @@ class ModelState:
 
     online: dict
     target: dict
+    average: dict  # what is scored, kept and exported (``moving_average``)
     opt_state: optax.OptState
     buffer: Buffer
     env_state: EnvState
@@ -99,6 +101,7 @@ def init_model(key: jax.Array, params: EnvParams, cfg: LearnerConfig, online=Non
     return ModelState(
         online=online,
         target=online,
+        average=online,
         opt_state=make_optimizer(cfg).init(online),
         buffer=buffer,
         env_state=env_state,
@@ -110,6 +113,19 @@ def init_model(key: jax.Array, params: EnvParams, cfg: LearnerConfig, online=Non
         iteration=jnp.zeros((), jnp.int32),
         stats=_zero_stats(),
     )
+
+
+def moving_average(average: dict, online: dict, cfg: LearnerConfig) -> dict:
+    """The weights a model is judged by: an exponential moving average of its online weights
+    with a time constant of ``cfg.average_iterations`` iterations (the online weights
+    themselves at 0 or 1). DQN's greedy policy wanders from update to update (a snapshot's
+    collision and time-out rates jump between 0% and 10% a few thousand iterations apart), and
+    averaging the weights over a window smooths that out (Nikishin et al., 2018, "Improving
+    Stability in Deep Reinforcement Learning with Weight Averaging")."""
+    if cfg.average_iterations <= 1:
+        return online
+    rate = 1.0 / cfg.average_iterations
+    return jax.tree.map(lambda a, o: a + rate * (o - a), average, online)
 
 
 def epsilon_at(cfg: LearnerConfig, iteration) -> jax.Array:
@@ -195,6 +211,10 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     obs, env_state, reward, terminated, truncated, info = jax.vmap(
         step_auto_with_draws, in_axes=(0, 0, 0, None)
     )(model.env_state, action, draws, params)
+    if cfg.random_starts > 0:
+        env_state, obs = explore_starts(uniform(jax.random.fold_in(k_env, 1), (e, START_DRAWS)),
+                                        env_state, obs, terminated | truncated,
+                                        cfg.random_starts)
     slot = (model.iteration * e) % n
     write = lambda buf, x: jax.lax.dynamic_update_slice_in_dim(buf, x, slot, 0)  # noqa: E731
     buffer = Buffer(
@@ -226,6 +246,7 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
         cfg=cfg)
     return ModelState(
         online=done_learning.online, target=done_learning.target,
+        average=moving_average(model.average, done_learning.online, cfg),
         opt_state=done_learning.opt_state, buffer=buffer, env_state=env_state,
         obs=obs, episode_return=jnp.where(done, 0.0, ep_return),
         hold_action=hold_action, hold_left=jnp.where(done, 0, hold_left), key=key,
@@ -333,4 +354,4 @@ class Learner(NamedTuple):
     nets: Callable  # state -> stacked per-model flax nets (what is scored, kept and exported)
 
 
-PER_MODEL = Learner(make_chunk, take_stats, lambda models: models.online)
+PER_MODEL = Learner(make_chunk, take_stats, lambda models: models.average)
