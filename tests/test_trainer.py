@@ -275,14 +275,18 @@ def test_selection_keeps_each_models_best_scoring_weights(tmp_path):
         assert not np.array_equal(got[0], last[0])  # the first snapshot, not the last
 
 
-def test_safe_snapshots_come_first_and_the_start_is_only_a_fallback(tmp_path):
+@pytest.mark.parametrize("fallback, first_kept", [(True, 0), ([False, True, True, True, True], 1)])
+def test_safe_snapshots_come_first_and_the_start_is_only_a_fallback(tmp_path, fallback,
+                                                                     first_kept):
     """With the starting weights as a fallback, per model (selections at chunks 0, 8, 16):
     0 is safe only at the start → the start; 1 is safe at the start (score 100) and at chunk 8
     (score −100), unsafe at 16 (score 1,000) → chunk 8's, since a safe trained snapshot beats
     the safe start and every unsafe one whatever the scores; 2 is never safe → its best
     trained snapshot (chunk 16's score 3), not the start's higher 5, since an unsafe start is
     no fallback; 3 and 4 are always safe with rising scores → the final weights. Every
-    selection is logged in selections.jsonl."""
+    selection is logged in selections.jsonl. With the start a fallback for models 1–4 only,
+    model 0 keeps its first trained snapshot instead (chunk 8's: unsafe, and no worse than
+    chunk 16's)."""
     models, params = _fresh()
     seen = []
     score = np.array([[0, 100, 5, 0, 0], [0, -100, 1, 1, 1], [0, 1000, 3, 2, 2]], np.float32)
@@ -297,9 +301,9 @@ def test_safe_snapshots_come_first_and_the_start_is_only_a_fallback(tmp_path):
     trained, kept = runner.run_phase("base", models, params, CFG, model_names=NAMES,
                                      run_dir=tmp_path, checkpoint_every_s=1e9, resume=False,
                                      progress=False, select=select, selections=2,
-                                     start_is_fallback=True, learner=LEARNER)
+                                     start_is_fallback=fallback, learner=LEARNER)
     assert len(seen) == 3
-    want = [0, 1, 2, 2, 2]  # which selection's weights each model keeps
+    want = [first_kept, 1, 2, 2, 2]  # which selection's weights each model keeps
     for leaf, *snapshots in zip(jax.tree.leaves(kept), *map(jax.tree.leaves, seen),
                                 strict=True):
         for model, k in enumerate(want):

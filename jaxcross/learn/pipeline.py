@@ -213,9 +213,12 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     head_specs = [*variant_specs, ModelSpec(FIXED_HEAD, "fixed", (0, 0, 0))]
     models, params, flat = head_groups(cfg, ft_cfg, head_specs, base_online)
     select = _selector(cfg, flat)
+    # The base is a fallback for the shaped heads only: kept for the fixed head, it would make
+    # the exported fixed-reward model a copy of the shaped base (seen in a short run).
+    shaped = [s.reward == "shaped" for s in head_specs]
     _, kept = runner.run_phase("finetune", models, params, ft_cfg,
                                model_names=[s.name for s in head_specs], select=select,
-                               start_is_fallback=True, learner=relabel.LEARNER, **common)
+                               start_is_fallback=shaped, learner=relabel.LEARNER, **common)
     variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), kept)
     fixed_head = jax.tree.map(lambda x: np.asarray(x[len(variant_specs)]), kept)
     fixed_online = _better_fixed(cfg, fixed_online, fixed_head)

@@ -15,7 +15,7 @@ import os
 import re
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -139,7 +139,7 @@ def run_phase(
     on_chunk: Callable[[int], None] | None = None,
     select: Callable[[object], Selection] | None = None,
     selections: int = 8,
-    start_is_fallback: bool = False,
+    start_is_fallback: bool | Sequence[bool] = False,
     learner: trainer.Learner = trainer.PER_MODEL,
 ):
     """Train stacked ``models`` for ``cfg.iterations``; returns the trained models and, per
@@ -156,7 +156,8 @@ def run_phase(
     and this is the usual best-model selection on held-out episodes. With ``start_is_fallback``
     the starting weights are scored too, as a fallback only: they are kept where no trained
     snapshot is safe and they are, so a fine-tuned model is a copy of its start only where
-    fine-tuning never gave a safe one and the start is safe. Every selection is logged, one row
+    fine-tuning never gave a safe one and the start is safe (``start_is_fallback`` per model:
+    only those). Every selection is logged, one row
     per model, to ``run_dir/selections.jsonl``. Without ``select`` the final weights are kept.
     """
     mesh = sharding.model_mesh()
@@ -185,7 +186,7 @@ def run_phase(
     models = carry["models"]
 
     def keep_best(carry, models, chunk: int, trained: bool) -> dict:
-        carry, rows = _keep_best(carry, learner.nets(models), select, trained)
+        carry, rows = _keep_best(carry, learner.nets(models), select, trained, fallback)
         if writer:
             with open(selections_path, "a") as log:
                 log.writelines(json.dumps({"phase": name, "model": model, "chunk": chunk,
@@ -193,7 +194,8 @@ def run_phase(
                                + "\n" for i, model in enumerate(model_names))
         return carry
 
-    if select is not None and start_is_fallback and latest is None:
+    fallback = np.broadcast_to(np.asarray(start_is_fallback, bool), (count,))
+    if select is not None and fallback.any() and latest is None:
         carry = keep_best(carry, models, 0, trained=False)
     params = sharding.shard_models(params, mesh)
     chunk_fn = learner.make_chunk(cfg, mesh)
@@ -233,14 +235,16 @@ def run_phase(
     return models, kept
 
 
-def _keep_best(carry: dict, online, select, trained: bool) -> tuple[dict, dict]:
+def _keep_best(carry: dict, online, select, trained: bool,
+               fallback: np.ndarray) -> tuple[dict, dict]:
     """Per model, keep ``online`` where it beats the best so far (a higher tier, or the same
     tier and a higher score); the carry and the selection's per-model rows (its metrics, score,
-    safe, and whether it was kept)."""
+    safe, and whether it was kept). Starting weights (not ``trained``) are a safe fallback only
+    for the models of ``fallback``."""
     chosen = select(online)
     score = np.asarray(chosen.score, np.float32)
-    tier = np.where(chosen.safe, SAFE_TRAINED if trained else SAFE_START,
-                    UNSAFE if trained else UNSAFE_START).astype(np.int32)
+    safe_tier = SAFE_TRAINED if trained else np.where(fallback, SAFE_START, UNSAFE_START)
+    tier = np.where(chosen.safe, safe_tier, UNSAFE if trained else UNSAFE_START).astype(np.int32)
     old_score, old_tier = np.asarray(carry["best_score"]), np.asarray(carry["best_tier"])
     better = (tier > old_tier) | ((tier == old_tier) & (score > old_score))
     pick = lambda new, old: np.where(  # noqa: E731
