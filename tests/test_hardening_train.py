@@ -246,11 +246,14 @@ def test_a_config_json_written_before_the_phases_were_nested_still_resumes(tmp_p
 
 
 def test_a_config_json_saved_before_a_setting_was_added_loads_with_its_old_behaviour(tmp_path):
-    """A run saved without finetune.action_gap trained plain DQN; it still loads (and resumes)
-    as that, in the nested and in the flat form, while a value out of range is refused."""
+    """A run saved before the ADDED settings (advantage learning, exploring starts, weight
+    averaging) trained without them; it still loads (and resumes) as that, in the nested and
+    in the flat form, while a value out of range is refused."""
     cfg = TrainConfig.quick({"seed": 4})
     data = dataclasses.asdict(cfg)
-    del data["finetune"]["action_gap"]
+    for path in ADDED:
+        phase, name = path.split(".")
+        del data[phase][name]
     (tmp_path / "config.json").write_text(json.dumps(data))
     assert load_config(tmp_path / "config.json") == cfg.replaced(ADDED)
     flat = {flag(path)[2:].replace("-", "_"): cfg.value(path) for path in SETTINGS
