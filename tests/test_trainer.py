@@ -319,17 +319,16 @@ def test_safe_snapshots_come_first_and_the_start_is_only_a_fallback(tmp_path, fa
     assert by[(16, "theta")]["kept"] is False and by[(8, "seed1")]["kept"] is True
 
 
-def test_the_fixed_rewards_finite_collision_is_learned_unclipped():
+def test_the_finite_collision_penalties_are_learned_unclipped():
     """The learner's floor is for the reference preset's −∞; the paper preset's finite
-    collision penalty must reach the fixed model as it is, relative to its step cost."""
+    collision penalty must reach both rewards' models as it is, relative to a step's cost."""
     cfg = trainer.LearnerConfig()
     for reward in ("fixed", "shaped"):
         params = make_params("paper", reward=reward)
         step = params.fixed_step_reward if reward == "fixed" else -1.0
         env = jnp.array([float(params.collision_reward), float(step)])
         learned = trainer.learning_reward(env, params, cfg)
-        if reward == "fixed":
-            np.testing.assert_allclose(learned[0] / learned[1], env[0] / env[1], rtol=1e-6)
-        assert learned[0] / learned[1] >= 2_000  # a collision outweighs 2,000 steps' cost
+        np.testing.assert_allclose(learned[0] / learned[1], env[0] / env[1], rtol=1e-6)
+        assert learned[0] / learned[1] >= 2_900  # a collision outweighs 2,900 steps' cost
     inf = trainer.learning_reward(jnp.array(-jnp.inf), reference_params(reward="fixed"), cfg)
     assert np.isfinite(inf) and inf < 0

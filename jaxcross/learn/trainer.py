@@ -151,10 +151,13 @@ def reward_normaliser(params: EnvParams) -> jax.Array:
 def learning_reward(reward: jax.Array, params: EnvParams, cfg: LearnerConfig) -> jax.Array:
     """The reward the learner sees: −∞ (the reference collision) replaced by a finite floor,
     then scaled. Dividing by a positive constant leaves the optimal policy unchanged; the floor
-    scales with it, so a collision stays worse than anything else."""
+    scales with it, so a collision stays worse than anything else. Finite rewards are not
+    clipped to the floor: the paper preset's shaped collision (−6,975) was, to −4,000, which
+    made a collision cost the learner 1.7 times the worst collision-free return instead of the
+    preset's 3."""
     norm = reward_normaliser(params)
     floor = cfg.reward_floor * norm
-    return cfg.reward_scale * jnp.maximum(jnp.nan_to_num(reward, neginf=floor), floor) / norm
+    return cfg.reward_scale * jnp.nan_to_num(reward, neginf=floor) / norm
 
 
 class Learning(NamedTuple):
