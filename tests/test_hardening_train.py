@@ -252,8 +252,8 @@ def test_a_config_json_saved_before_a_setting_was_added_loads_with_its_old_behav
     cfg = TrainConfig.quick({"seed": 4})
     data = dataclasses.asdict(cfg)
     for path in ADDED:
-        phase, name = path.split(".")
-        del data[phase][name]
+        phase, _, name = path.rpartition(".")
+        del (data[phase] if phase else data)[name]
     (tmp_path / "config.json").write_text(json.dumps(data))
     assert load_config(tmp_path / "config.json") == cfg.replaced(ADDED)
     flat = {flag(path)[2:].replace("-", "_"): cfg.value(path) for path in SETTINGS

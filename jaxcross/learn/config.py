@@ -207,7 +207,13 @@ class TrainConfig:
     """Held-out greedy episodes per direction used to keep each model's best weights during
     training (0 keeps the final weights)."""
     selections: int = 6
-    """Best-weights selections per phase, evenly spaced, the last at the end."""
+    """Best-weights selections per phase (phase 1: unless ``base_selections``), evenly spaced,
+    the last at the end."""
+    base_selections: int = 30
+    """Best-weights selections of phase 1 (0 = ``selections``). Phase 1 has two models, so a
+    selection costs about 2 s there against 12–18 s for phase 2's 126; and its base's greedy
+    driving still wanders between snapshots (seed 1: within the gate at 2 of 30 selections,
+    at none of the 6 it had before), while every variant starts from it."""
     eval_episodes: int = 1000
     """Greedy evaluation episodes per direction per model, against the training pedestrian."""
     suite_episodes: int = 100
@@ -314,7 +320,8 @@ _FLAGS = {"base.lr": "--lr", "base.lr_end": "--lr-end"}
 QUICK = {"base.iterations": 3_000, "finetune.iterations": 1_000, "finetune.envs": 16,
          "finetune.warmup": 100, "base.average_iterations": 300,
          "finetune.average_iterations": 100, "buffer_size": 8_192, "eval_episodes": 50,
-         "suite_episodes": 10, "chunk_iterations": 250, "select_episodes": 8, "selections": 2}
+         "suite_episodes": 10, "chunk_iterations": 250, "select_episodes": 8, "selections": 2,
+         "base_selections": 0}
 """What ``--quick`` (``TrainConfig.quick``) changes."""
 
 _AT_LEAST_1 = (lambda v: v >= 1, "at least 1")
@@ -338,7 +345,8 @@ RANGES = {
     "buffer_size": _AT_LEAST_1, "gamma": _RATE, "max_grad_norm": _POSITIVE, "tau": _RATE,
     "target_update_period": _AT_LEAST_1, "n_step": _AT_LEAST_1,
     "epsilon_end": _PROBABILITY, "reward_scale": _POSITIVE,
-    "select_episodes": _AT_LEAST_0, "selections": _AT_LEAST_1, "eval_episodes": _AT_LEAST_1,
+    "select_episodes": _AT_LEAST_0, "selections": _AT_LEAST_1,
+    "base_selections": _AT_LEAST_0, "eval_episodes": _AT_LEAST_1,
     "suite_episodes": _AT_LEAST_0, "chunk_iterations": _AT_LEAST_1,
     "checkpoint_every_s": _AT_LEAST_0,
 }
@@ -397,17 +405,20 @@ def load_config(path: Path) -> TrainConfig:
 
 
 ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random_starts": 0.0,
-         "base.average_iterations": 0, "finetune.average_iterations": 0}
+         "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 
 
 def _with_added(data: Mapping) -> dict:
-    """``data`` with every ADDED setting it lacks (each is a phase's: ``PHASE.NAME``)."""
+    """``data`` with every ADDED setting it lacks (a phase's, ``PHASE.NAME``, or a top-level
+    one)."""
     out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
     for path, value in ADDED.items():
-        phase, name = path.split(".")
-        if isinstance(out.get(phase), dict):
+        phase, _, name = path.rpartition(".")
+        if not phase:
+            out.setdefault(name, value)
+        elif isinstance(out.get(phase), dict):
             out[phase].setdefault(name, value)
     return out
 

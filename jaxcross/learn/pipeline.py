@@ -201,7 +201,8 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
                                    (_keys(cfg.seed, 1, specs), params), sharding.model_mesh())
     _, kept = runner.run_phase("base", models, params, base_cfg,
                                model_names=[s.name for s in base_specs],
-                               select=_selector(cfg, params), **common)
+                               select=_selector(cfg, params),
+                               **{**common, "selections": cfg.base_selections or cfg.selections})
     base_online = jax.tree.map(lambda x: np.asarray(x[0]), kept)
     fixed_online = jax.tree.map(lambda x: np.asarray(x[1]), kept)
     del models
