@@ -41,7 +41,7 @@ from jaxcross.core.reward import RewardTerms, step_reward
 from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
 from jaxcross.learn import dqn
 from jaxcross.learn.sharding import gather
-from jaxcross.learn.starts import START_DRAWS, explore_starts
+from jaxcross.learn.starts import random_starts
 from jaxcross.learn.trainer import (
     Learner,
     LearnerConfig,
@@ -234,10 +234,8 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
     draws = uniform(k_env, (e, AUTO_RESET_DRAWS))
     obs, env_state, _, terminated, truncated, info = jax.vmap(
         step_auto_with_draws, in_axes=(0, 0, 0, None))(g.env_state, action, draws, env_params)
-    if cfg.random_starts > 0:
-        env_state, obs = explore_starts(uniform(jax.random.fold_in(k_env, 1), (e, START_DRAWS)),
-                                        env_state, obs, terminated | truncated,
-                                        cfg.random_starts)
+    env_state, obs = random_starts(jax.random.fold_in(k_env, 1), env_state, obs,
+                                   terminated | truncated, cfg.random_starts)
     terms = jnp.stack([info["speed_term"], info["position_term"], info["steering_term"]], -1)
     flags = jnp.stack([info["collision"], info["offroad"], info["goal"]], -1)
     direction = g.env_state.direction

@@ -16,6 +16,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxcross.core.draws import uniform
 from jaxcross.core.env import observe
 from jaxcross.core.types import EnvState, Observation
 
@@ -41,3 +42,13 @@ def explore_starts(draws: jax.Array, state: EnvState, obs: Observation, fresh: j
     pick = lambda new, old: jnp.where(  # noqa: E731
         moved.reshape(moved.shape + (1,) * (new.ndim - 1)), new, old)
     return state, jax.tree.map(pick, jax.vmap(observe)(state), obs)
+
+
+def random_starts(key: jax.Array, state: EnvState, obs: Observation, fresh: jax.Array,
+                  share: float) -> tuple[EnvState, Observation]:
+    """``explore_starts`` with its draws made from ``key``: what the learners call after each
+    step. A ``share`` of 0 (static) returns the envs as they are and draws nothing, so a run
+    without exploring starts takes exactly the path it took before they existed."""
+    if share <= 0:
+        return state, obs
+    return explore_starts(uniform(key, (fresh.shape[0], START_DRAWS)), state, obs, fresh, share)

@@ -25,7 +25,7 @@ from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
 from jaxcross.learn import dqn
 from jaxcross.learn.config import LearnerConfig
 from jaxcross.learn.sharding import gather
-from jaxcross.learn.starts import START_DRAWS, explore_starts
+from jaxcross.learn.starts import random_starts
 
 
 class Buffer(NamedTuple):
@@ -214,10 +214,8 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     obs, env_state, reward, terminated, truncated, info = jax.vmap(
         step_auto_with_draws, in_axes=(0, 0, 0, None)
     )(model.env_state, action, draws, params)
-    if cfg.random_starts > 0:
-        env_state, obs = explore_starts(uniform(jax.random.fold_in(k_env, 1), (e, START_DRAWS)),
-                                        env_state, obs, terminated | truncated,
-                                        cfg.random_starts)
+    env_state, obs = random_starts(jax.random.fold_in(k_env, 1), env_state, obs,
+                                   terminated | truncated, cfg.random_starts)
     slot = (model.iteration * e) % n
     write = lambda buf, x: jax.lax.dynamic_update_slice_in_dim(buf, x, slot, 0)  # noqa: E731
     buffer = Buffer(
