@@ -65,11 +65,7 @@ class LearnerConfig:
     softmax_exploration: bool = False
     max_hold: int = 1
     random_starts: float = 0.0
-    """Share of training episodes that start with the car at a random place on the road
-    (``jaxcross.learn.starts``)."""
     average_iterations: int = 0
-    """Time constant of the moving average of the online weights that is scored, kept and
-    exported (``trainer.moving_average``; 0 = the online weights)."""
     reward_scale: float = 0.01
     reward_floor: float = -4_000.0
     """−∞ (the reference collision) is replaced by this, before scaling."""

@@ -191,7 +191,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     draws the run's figures last: the learner imports no drawing code."""
     base_specs, variant_specs = phase_models(cfg)
     common = dict(run_dir=run_dir, checkpoint_every_s=cfg.checkpoint_every_s, resume=resume,
-                  progress=progress, selections=cfg.selections)
+                  progress=progress)
 
     # Phase 1: base shaped + fixed, from scratch.
     base_cfg = cfg.base_learner
@@ -202,7 +202,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     _, kept = runner.run_phase("base", models, params, base_cfg,
                                model_names=[s.name for s in base_specs],
                                select=_selector(cfg, params),
-                               **{**common, "selections": cfg.base_selections or cfg.selections})
+                               selections=cfg.base_selections or cfg.selections, **common)
     base_online = jax.tree.map(lambda x: np.asarray(x[0]), kept)
     fixed_online = jax.tree.map(lambda x: np.asarray(x[1]), kept)
     del models
@@ -219,7 +219,8 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     shaped = [s.reward == "shaped" for s in head_specs]
     _, kept = runner.run_phase("finetune", models, params, ft_cfg,
                                model_names=[s.name for s in head_specs], select=select,
-                               start_is_fallback=shaped, learner=relabel.LEARNER, **common)
+                               selections=cfg.selections, start_is_fallback=shaped,
+                               learner=relabel.LEARNER, **common)
     variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), kept)
     fixed_head = jax.tree.map(lambda x: np.asarray(x[len(variant_specs)]), kept)
     fixed_online = _better_fixed(cfg, fixed_online, fixed_head)

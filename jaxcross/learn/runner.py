@@ -157,8 +157,8 @@ def run_phase(
     the starting weights are scored too, as a fallback only: they are kept where no trained
     snapshot is safe and they are, so a fine-tuned model is a copy of its start only where
     fine-tuning never gave a safe one and the start is safe (``start_is_fallback`` per model:
-    only those). Every selection is logged, one row
-    per model, to ``run_dir/selections.jsonl``. Without ``select`` the final weights are kept.
+    only those). Every selection is logged, one row per model, to
+    ``run_dir/selections.jsonl``. Without ``select`` the final weights are kept.
     """
     mesh = sharding.model_mesh()
     chunks = max(1, cfg.iterations // cfg.chunk_iterations)
@@ -243,8 +243,11 @@ def _keep_best(carry: dict, online, select, trained: bool,
     for the models of ``fallback``."""
     chosen = select(online)
     score = np.asarray(chosen.score, np.float32)
-    safe_tier = SAFE_TRAINED if trained else np.where(fallback, SAFE_START, UNSAFE_START)
-    tier = np.where(chosen.safe, safe_tier, UNSAFE if trained else UNSAFE_START).astype(np.int32)
+    if trained:
+        tier = np.where(chosen.safe, SAFE_TRAINED, UNSAFE)
+    else:
+        tier = np.where(chosen.safe & fallback, SAFE_START, UNSAFE_START)
+    tier = tier.astype(np.int32)
     old_score, old_tier = np.asarray(carry["best_score"]), np.asarray(carry["best_tier"])
     better = (tier > old_tier) | ((tier == old_tier) & (score > old_score))
     pick = lambda new, old: np.where(  # noqa: E731
