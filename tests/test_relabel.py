@@ -178,3 +178,22 @@ def test_drive_logits_give_the_fixed_head_its_share_and_padding_none():
     np.testing.assert_allclose(share[1], [0.75, 0.25, 0.0, 0.0])  # fixed 25%, padding none
     even = np.exp(drive_logits(specs, 6, 0.0, 2))
     np.testing.assert_allclose(even[1] / even[1].sum(), [0.5, 0.5, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("pedestrian, trained", [("mixture", 0.5), ("slow", 0.0)])
+def test_the_heads_train_on_the_runs_paper_share_and_are_selected_on_the_standard_mixture(
+        pedestrian, trained):
+    from jaxcross.core.presets import MIXTURE_HEADING_SHARE
+    from jaxcross.learn.config import TrainConfig
+    from jaxcross.learn.pipeline import ModelSpec, head_groups, phase_models
+
+    cfg = TrainConfig.quick({"paper_share": 0.5, "pedestrian": pedestrian,
+                             "buffer_size": 256, "finetune.groups": 2})
+    base = trainer.init_models(jax.random.key(0)[None], stack_params([make_params()]),
+                               cfg.base_learner)
+    net = jax.tree.map(lambda x: np.asarray(x[0]), trainer.PER_MODEL.nets(base))
+    specs = [*phase_models(cfg)[1][:3], ModelSpec("fixed#head", "fixed", (0, 0, 0))]
+    _, params, flat = head_groups(cfg, cfg.finetune_learner, specs, net)
+    selected = MIXTURE_HEADING_SHARE if pedestrian == "mixture" else 0.0
+    np.testing.assert_allclose(np.asarray(params.heading_share), trained)
+    np.testing.assert_allclose(np.asarray(flat.heading_share), selected)

@@ -159,6 +159,11 @@ class TrainConfig:
     random style — start delay, slow, pauses, sidesteps, kerb waits, caution, staying on
     screen — or the paper's steady walk), "preset" (the preset's own), or any name of
     jaxcross.core.presets.PEDESTRIANS."""
+    paper_share: float = 0.2
+    """Share of the training episodes walked by the paper's steady walk when the pedestrian is
+    "mixture" (the other episodes: the participant-like walkers, equally likely). Training
+    only: the "mixture" every evaluation and selection runs on keeps its own share
+    (presets.MIXTURE_HEADING_SHARE, 0.2), so figures stay comparable across runs."""
     observe_motion: bool = True
     """The models see the pedestrian's last displacement in the observation's unused slot
     (EnvParams.observe_motion), so a pedestrian who stands and one who walks look different.
@@ -331,7 +336,7 @@ _PHASE = {"iterations": _AT_LEAST_1, "envs": _AT_LEAST_1, "batch": _AT_LEAST_1,
           "average_iterations": _AT_LEAST_0}
 RANGES = {
     "seed": (lambda v: 0 <= v < 2**31, "in [0, 2**31)"),
-    "seeds_per_variant": _AT_LEAST_1,
+    "seeds_per_variant": _AT_LEAST_1, "paper_share": _PROBABILITY,
     "hidden": (lambda v: len(v) >= 1 and min(v) >= 1, "one or more widths, each at least 1"),
     **{f"base.{k}": v for k, v in _PHASE.items()},
     **{f"finetune.{k}": v for k, v in _PHASE.items()},
@@ -401,7 +406,8 @@ def load_config(path: Path) -> TrainConfig:
 
 
 ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random_starts": 0.0,
-         "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0}
+         "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0,
+         "paper_share": 0.2}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 
