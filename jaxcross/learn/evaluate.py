@@ -104,23 +104,26 @@ class Episode(NamedTuple):
     acc: dict  # the per-episode accumulators (``_initial_acc``)
 
 
-def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int,
-             variant_reward: Callable | None = None, variants=None):
-    """One model: greedy play on every episode of both directions; per-episode accumulators
-    with leading axes [2, episodes]. ``variant_reward(variants, terms, collision=, offroad=,
-    goal=, direction=)`` (a static function) adds each step's reward under every variant of
-    ``variants`` to ``variant_returns`` [2, episodes, V]."""
+def _rollout(act: Callable, params: EnvParams, spawn, steps, horizon: int,
+             variant_reward: Callable | None = None, variants=None, plans=None):
+    """One driver on every episode of both directions; per-episode accumulators with leading
+    axes [2, episodes]. ``act(play, plan)`` gives the action of each step from the episode's
+    carry and its row of ``plans`` [2, episodes, ...] (None: no plans). ``variant_reward(
+    variants, terms, collision=, offroad=, goal=, direction=)`` (a static function) adds each
+    step's reward under every variant of ``variants`` to ``variant_returns`` [2, episodes, V]."""
     n_variants = None
     if variant_reward is not None:
         n_variants = jax.tree.leaves(variants)[0].shape[0]
+    if plans is None:
+        plans = jnp.zeros(spawn.shape[:2], jnp.int32)
 
-    def run(direction, spawn_draws, step_draws):
+    def run(direction, spawn_draws, step_draws, plan):
         state = initial_state_with_draws(direction, spawn_draws, params)
         dtype = state.ped.dtype
 
         def body(episode: Episode) -> Episode:
             play, acc = episode.play, episode.acc
-            action = rollout.greedy_action(layers, shift, scale, play.obs)
+            action = act(play, plan)
             step = rollout.play_step(play, action, step_draws[play.t], params)
             state, walked, state2, info, live = (step.before, step.walked, step.after.state,
                                                  step.info, step.live)
@@ -172,8 +175,18 @@ def _rollout(layers, shift, scale, params: EnvParams, spawn, steps, horizon: int
         start = Episode(rollout.start(state), _initial_acc(dtype, n_variants))
         return jax.lax.while_loop(running, body, start).acc
 
-    per_episode = jax.vmap(run, in_axes=(None, 0, 0))
-    return jax.vmap(per_episode, in_axes=(0, 0, 0))(jnp.arange(2), spawn, steps)
+    per_episode = jax.vmap(run, in_axes=(None, 0, 0, 0))
+    return jax.vmap(per_episode)(jnp.arange(2), spawn, steps, plans)
+
+
+def greedy(layers, shift, scale) -> Callable:
+    """``_rollout``'s driver for a Q-network: its greedy valid action."""
+    return lambda play, _: rollout.greedy_action(layers, shift, scale, play.obs)
+
+
+def planned(play: rollout.Play, plan: jax.Array) -> jax.Array:
+    """``_rollout``'s driver for fixed action sequences (``plans`` [2, episodes, horizon])."""
+    return plan[jnp.minimum(play.t, plan.shape[0] - 1)]
 
 
 @functools.partial(jax.jit, static_argnames=("horizon", "variant_reward"))
@@ -181,9 +194,18 @@ def _evaluate_batch(layers, shift, scale, params, spawn, steps, horizon: int,
                     variant_reward=None, variants=None):
     """One compiled program per (batch shapes, horizon, variant reward): reused by every call,
     whichever pedestrian the params carry."""
-    rollout = lambda ls, p: _rollout(ls, shift, scale, p, spawn, steps, horizon,  # noqa: E731
-                                     variant_reward, variants)
+    rollout = lambda ls, p: _rollout(greedy(ls, shift, scale), p, spawn, steps,  # noqa: E731
+                                     horizon, variant_reward, variants)
     return jax.vmap(rollout)(layers, params)
+
+
+@functools.partial(jax.jit, static_argnames=("variant_reward",))
+def rollout_plans(plans, params: EnvParams, spawn, steps, variant_reward=None, variants=None):
+    """Per-episode accumulators [2, episodes] of fixed action sequences ``plans`` [2, episodes,
+    horizon] driven in ``params`` (one model's) on the draw tables ``spawn``, ``steps``
+    (``episode_tables``): what the evaluation records of a greedy model, for any driver."""
+    return _rollout(planned, params, spawn, steps, plans.shape[-1], variant_reward, variants,
+                    plans)
 
 
 def _pad_rows(x, *, start: int, stop: int, size: int):

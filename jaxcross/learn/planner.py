@@ -1,0 +1,103 @@
+"""What a reward asks of the car, free of learning: the best drive of one episode found by
+search, knowing the pedestrian's future.
+
+An episode is fixed by its draw tables (``jaxcross.learn.evaluate.episode_tables``): the
+pedestrian's spawn and every step's draws, so its walk is known in advance. A plan is an open
+action sequence: ``segments`` pieces of (action, duration ≤ ``max_duration`` steps), then
+straight ahead at full speed to the end (the paper preset's zero-cost drive, which every
+reward prefers away from the pedestrian). The cross-entropy method (Rubinstein, 1999) searches
+it: ``samples`` plans per iteration are played with the evaluation's own rollout engine, the
+``elites`` best (goal reached first, then the episode's return) refit each piece's categorical
+distributions, smoothed by ``smoothing``; the best plan seen is kept.
+
+A planner that knows the future needs no safety margin, so its drives are an optimistic bound:
+how each θ's reward would have the car trade speed, distance and steering when nothing is
+uncertain. ``benchmarks/reward_optimum.py`` compares them across θ.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+
+from jaxcross.core.types import EnvParams
+from jaxcross.learn.evaluate import rollout_plans
+
+FULL_AHEAD = (22, 18)  # the full-speed straight action of each direction (right, left)
+MISSED_GOAL = 1e4  # taken off the score of a plan that never reaches the goal
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """The search's settings (see the module docstring)."""
+
+    segments: int = 5
+    max_duration: int = 48
+    samples: int = 2048
+    elites: int = 64
+    iterations: int = 40
+    smoothing: float = 0.3
+
+
+def segment_plan(direction, actions, durations, horizon: int) -> jax.Array:
+    """int32[horizon]: piece k's action for its ``durations[k]`` steps, in order, then straight
+    ahead at full speed."""
+    ends = jnp.cumsum(durations)
+    piece = jnp.sum(jnp.arange(horizon)[:, None] >= ends[None, :], axis=1)
+    ahead = jnp.where(direction == 0, FULL_AHEAD[0], FULL_AHEAD[1])
+    return jnp.where(piece < actions.shape[0],
+                     actions[jnp.minimum(piece, actions.shape[0] - 1)], ahead).astype(jnp.int32)
+
+
+def plan_episode(params: EnvParams, spawn, steps, key, cfg: PlannerConfig = PlannerConfig()):
+    """The best plans found for one episode in both directions: (plans int32[2, horizon],
+    scores [2]: the return, less ``MISSED_GOAL`` where the goal is never reached). ``spawn``
+    [2, RESET_DRAWS] and ``steps`` [2, horizon, PED_DRAWS] are the episode's rows of the draw
+    tables; the horizon must cover the params' time limit."""
+    return _plan(params, jnp.asarray(spawn), jnp.asarray(steps), key, cfg)
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def _plan(params, spawn, steps, key, cfg: PlannerConfig):
+    n, horizon = cfg.samples, steps.shape[1]
+    tile = lambda x: jnp.broadcast_to(x[:, None], (2, n, *x.shape[1:]))  # noqa: E731
+    spawn_n, steps_n = tile(spawn), tile(steps)
+    plans_of = jax.vmap(jax.vmap(lambda d, a, t: segment_plan(d, a, t, horizon),
+                                 in_axes=(None, 0, 0)))
+    directions = jnp.arange(2)
+
+    def scored(actions, durations):
+        acc = rollout_plans(plans_of(directions, actions, durations), params, spawn_n, steps_n)
+        ret = jnp.nan_to_num(acc["return"], neginf=-jnp.finfo(jnp.float32).max / 4)
+        return jnp.where(acc["goal"], ret, ret - MISSED_GOAL)
+
+    def iteration(carry, k):
+        la, ld, best_score, best_a, best_d = carry
+        ka, kd = jax.random.split(k)
+        actions = jax.random.categorical(ka, la[:, None], shape=(2, n, cfg.segments))
+        durations = jax.random.categorical(kd, ld[:, None], shape=(2, n, cfg.segments))
+        actions, durations = actions.at[:, 0].set(best_a), durations.at[:, 0].set(best_d)
+        score = scored(actions, durations)  # [2, n]; sample 0 is the best plan so far
+        elite = jnp.argsort(-score, axis=1)[:, :cfg.elites]
+        pick = lambda x: jnp.take_along_axis(x, elite[..., None], axis=1)  # noqa: E731
+        refit = lambda logits, x, size: jnp.log(  # noqa: E731
+            cfg.smoothing * jax.nn.softmax(logits)
+            + (1 - cfg.smoothing) * (0.95 * jax.nn.one_hot(x, size).mean(1) + 0.05 / size))
+        top = elite[:, 0]
+        rows = jnp.arange(2)
+        return (refit(la, pick(actions), la.shape[-1]), refit(ld, pick(durations), ld.shape[-1]),
+                score[rows, top], actions[rows, top], durations[rows, top]), None
+
+    la = jnp.zeros((2, cfg.segments, 25))
+    ld = jnp.zeros((2, cfg.segments, cfg.max_duration + 1)).at[..., 0].set(2.0)
+    none = jnp.zeros((2, cfg.segments), jnp.int32)  # straight ahead: the first incumbent
+    start = (la, ld, jnp.full(2, -jnp.inf), none, none)
+    (_, _, score, actions, durations), _ = jax.lax.scan(
+        iteration, start, jax.random.split(key, cfg.iterations))
+    return plans_of(directions, actions[:, None], durations[:, None])[:, 0], score
+
+
+__all__ = ["PlannerConfig", "segment_plan", "plan_episode", "FULL_AHEAD", "MISSED_GOAL"]

@@ -1,0 +1,63 @@
+"""The planned driver of the evaluation's rollout, and the reward-optimum planner."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+from test_evaluate import UNIT_SCALE, ZERO_SHIFT, oracle_rollout, stack, zigzag_policy
+
+from jaxcross.core.presets import make_params, straight_steps
+from jaxcross.learn import evaluate as ev
+from jaxcross.learn.planner import FULL_AHEAD, PlannerConfig, plan_episode, segment_plan
+
+PARAMS = make_params("paper", (0, 0, 0), pedestrian="paper", observe_motion=True)
+HORIZON = int(np.max(np.asarray(PARAMS.time_limit))) + 1
+
+
+def straight_plans(episodes: int) -> np.ndarray:
+    return np.broadcast_to(np.array(FULL_AHEAD, np.int32)[:, None, None],
+                           (2, episodes, HORIZON)).copy()
+
+
+def test_a_plan_of_a_greedy_models_own_actions_replays_its_evaluation_exactly():
+    layers = stack(zigzag_policy())
+    params = make_params("paper", (0, 0, 0))
+    spawn, steps = jax.device_get(ev.episode_tables(3, 6, HORIZON))
+    greedy = ev.rollout_layers(layers, ZERO_SHIFT, UNIT_SCALE, jax.tree.map(
+        lambda x: x[None], params), episodes=6, seed=3, horizon=HORIZON)
+    taken = oracle_rollout([(w[0], b[0]) for w, b in layers], ZERO_SHIFT, UNIT_SCALE, params,
+                           spawn, steps)["action"]
+    replayed = jax.device_get(ev.rollout_plans(taken, params, spawn, steps))
+    assert greedy["direction_changes"][0].sum() > 20  # a driver that turns a lot
+    for key, value in replayed.items():
+        np.testing.assert_array_equal(value, greedy[key][0], err_msg=key)
+
+
+def test_straight_ahead_is_worth_exactly_nothing_where_the_pedestrian_is_clear():
+    spawn, steps = jax.device_get(ev.episode_tables(0, 8, HORIZON))
+    acc = jax.device_get(ev.rollout_plans(straight_plans(8), PARAMS, spawn, steps))
+    clear = acc["goal"] & ~acc["collision"]
+    assert clear.any()
+    np.testing.assert_allclose(acc["return"][clear], 0.0, atol=1e-3)
+    for d in np.flatnonzero(clear.any(axis=1)):
+        assert set(acc["steps"][d][clear[d]]) == {straight_steps(int(d), 3)}
+
+
+def test_segments_play_in_order_then_straight_ahead():
+    plan = segment_plan(1, np.array([4, 24]), np.array([2, 3]), 8)
+    np.testing.assert_array_equal(plan, [4, 4, 24, 24, 24, FULL_AHEAD[1], FULL_AHEAD[1],
+                                         FULL_AHEAD[1]])
+
+
+def test_the_planner_escapes_a_pedestrian_that_straight_ahead_hits():
+    spawn, steps = jax.device_get(ev.episode_tables(1, 64, HORIZON))
+    acc = jax.device_get(ev.rollout_plans(straight_plans(64), PARAMS, spawn, steps))
+    d, e = map(int, np.argwhere(acc["collision"])[0])
+    cfg = PlannerConfig(samples=256, elites=16, iterations=15)
+    plans, score = jax.device_get(plan_episode(PARAMS, spawn[:, e], steps[:, e],
+                                               jax.random.key(0), cfg))
+    replay = jax.device_get(ev.rollout_plans(plans[:, None], PARAMS, spawn[:, e:e + 1],
+                                             steps[:, e:e + 1]))
+    assert replay["goal"][d, 0] and not replay["collision"][d, 0]
+    np.testing.assert_allclose(score, replay["return"][:, 0], rtol=1e-6)
+    assert -200 < score[d] < 0  # a swerve costs a little; a collision would cost thousands
