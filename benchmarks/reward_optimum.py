@@ -1,18 +1,26 @@
 """What each θ's reward asks of the car, free of learning: ``python benchmarks/reward_optimum.py
-[--pedestrian paper] [--episodes 10] [--seed 11] [--json OUT]``.
+[--pedestrian paper] [--episodes 10] [--seed 11] [--zoo RUN] [--json OUT]``.
 
 For each θ axis, the two rewards at its ends (θ = −2 and θ = +2, the other two θ at 0) plan
 every episode of the draw tables with ``jaxcross.learn.planner`` (the cross-entropy method,
 knowing the pedestrian's future). The plans are then driven through the evaluation's own
 rollout (``jaxcross.learn.evaluate.rollout_plans``), which gives:
 
-* ``behaviour``: the metrics the axis governs (``plots.GOVERNED``) for both ends, and their
-  relative difference (+2 − −2) / mean(|+2|, |−2|), as ``benchmarks/zoo_quality.py`` reports
-  them for a zoo;
-* ``cross``: each end's plans under both ends' rewards, paired by episode with the
-  cross-evaluation's two-standard-error rule (``crosseval.paired_outcomes``): whether each
-  end's plan beats the other's under its own reward, and by how much;
-* ``outcomes``: goal and collision rates and the mean return of the plans.
+* the best drive known for each reward and episode: the best, under that reward, of the plans
+  that all six searches found for the episode (``search_gain``: how much this pooling adds to
+  a reward's own search, on average: the search's noise). With ``--futures K`` each search
+  plans for K unseen walks (``PlannerConfig.futures``) and its own plan is the drive;
+* ``behaviour``: the metrics the axis governs (``plots.GOVERNED``) for both ends' best drives,
+  and their relative difference (+2 − −2) / mean(|+2|, |−2|), as
+  ``benchmarks/zoo_quality.py`` reports them for a zoo;
+* ``cross``: the share of episodes where both ends' best drive is the same action sequence, and
+  each end's best drives under both ends' rewards, paired by episode with the
+  cross-evaluation's two-standard-error rule (``crosseval.paired_outcomes``): whether the
+  other end's drive loses under this end's reward, and by how much;
+* ``outcomes``: goal and collision rates and the mean return of the plans;
+* with ``--zoo``, ``zoo``: the same for the zoo's models of those θ, driven greedily on the same
+  episodes (the tables are ``python -m jaxcross.evaluate --seed S --episodes E``'s), so each
+  learned car's return is paired with the best drive found under its reward.
 
 The planner needs no safety margin, so this bounds what the rewards can make the cars show when
 nothing is uncertain; a learned zoo is compared with it in the README.
@@ -35,7 +43,9 @@ from jaxcross.io import strict_json
 from jaxcross.learn import crosseval
 from jaxcross.learn import evaluate as ev
 from jaxcross.learn.planner import PlannerConfig, plan_episode
+from jaxcross.spec import theta_name
 from jaxcross.view import plots
+from jaxcross.zoo import ZooError, load
 
 
 def corner_thetas() -> list[tuple[int, int, int]]:
@@ -56,6 +66,27 @@ def plan_all(params, spawn, steps, cfg: PlannerConfig) -> np.ndarray:
     return np.stack(plans, axis=1)
 
 
+def zoo_rows(zoo, thetas) -> np.ndarray:
+    """The indices of ``thetas``'s models in ``zoo``; ZooError naming any it lacks."""
+    index = {m.name: i for i, m in enumerate(zoo.models)}
+    missing = [theta_name(t) for t in thetas if theta_name(t) not in index]
+    if missing:
+        raise ZooError(f"the zoo has no model {', '.join(missing)}")
+    return np.array([index[theta_name(t)] for t in thetas])
+
+
+def zoo_corners(zoo, rows, pedestrian: str, episodes: int, seed: int) -> dict:
+    """The zoo's models ``rows``, greedy on the benchmark's episodes: per model, the outcomes
+    and the governed behaviour the plans are reported with."""
+    layers, shift, scale = ev.zoo_layers(zoo)
+    layers = [(w[rows], b[rows]) for w, b in layers]
+    models = [zoo.models[i] for i in rows]
+    params = ev.params_for_models(models, "paper", pedestrian, zoo.observes_motion)
+    metrics = ev.evaluate_layers(layers, shift, scale, params, episodes=episodes, seed=seed)
+    kept = ("goal_rate", "collision_rate", "mean_return", *sum(plots.GOVERNED.values(), ()))
+    return {m.name: {k: r[k] for k in kept} for m, r in zip(models, metrics, strict=True)}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -64,45 +95,74 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=11, help="seed of the episode tables")
     parser.add_argument("--samples", type=int, default=PlannerConfig.samples,
                         help="plans tried per search iteration")
+    parser.add_argument("--futures", type=int, default=0,
+                        help="plan for this many unseen walks instead of the episode's own "
+                        "(0: the future known)")
+    parser.add_argument("--zoo", help="a run folder or zoo file whose models of these θ to "
+                        "drive on the same episodes")
     parser.add_argument("--json", type=Path, help="also write the JSON here")
     args = parser.parse_args(argv)
-    if args.episodes < 2 or args.samples < PlannerConfig.elites:
-        parser.error(f"--episodes must be at least 2 and --samples at least "
-                     f"{PlannerConfig.elites}")
-    cfg = PlannerConfig(samples=args.samples)
+    if args.episodes < 2 or args.samples < PlannerConfig.elites or args.futures < 0:
+        parser.error(f"--episodes must be at least 2, --samples at least "
+                     f"{PlannerConfig.elites} and --futures at least 0")
+    cfg = PlannerConfig(samples=args.samples, futures=args.futures)
     thetas = corner_thetas()
+    try:  # a bad zoo fails before the planning, not after
+        zoo = load(args.zoo) if args.zoo else None
+        rows = zoo_rows(zoo, thetas) if zoo else None
+    except ZooError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     params = [presets.make_params("paper", t, pedestrian=args.pedestrian, observe_motion=True)
               for t in thetas]
-    horizon = int(max(np.max(np.asarray(p.time_limit)) for p in params)) + 1
-    spawn, steps = jax.device_get(ev.episode_tables(args.seed, args.episodes, horizon))
+    spawn, steps = jax.device_get(ev.episode_tables(args.seed, args.episodes, ev.HORIZON))
     table = crosseval.variant_table("paper", thetas)
     started = time.monotonic()
-    metrics, returns = [], []
+    plans, returns = [], []  # per search: plans [2, E, H]; returns [rewards, 2, E]
     for p in params:
-        plans = plan_all(p, spawn, steps, cfg)
-        acc = jax.device_get(ev.rollout_plans(plans, p, spawn, steps,
+        plans.append(plan_all(p, spawn, steps, cfg))
+        acc = jax.device_get(ev.rollout_plans(plans[-1], p, spawn, steps,
                                               crosseval.variant_step_rewards, table))
-        metrics.append(ev.summarise(acc))
-        returns.append(acc["variant_returns"].reshape(-1, len(thetas)).T)  # [rewards, eps]
+        returns.append(np.moveaxis(acc["variant_returns"], -1, 0))
+    plans, returns = np.stack(plans), np.stack(returns)  # [searches, ...], [searches, rewards, ...]
+    # Every plan drives the same episode, so the best drive known for a reward is the best
+    # plan of any search under it: what one search missed, another may have found. A plan for
+    # unseen walks is judged by its own search, not by the walk that came (that would know it).
+    best = returns.argmax(axis=0)  # [rewards, 2, E]: the search whose plan is best
+    if cfg.futures:
+        best = np.broadcast_to(np.arange(len(thetas))[:, None, None], best.shape)
+    d, e = np.indices(best.shape[1:])
+    pooled = plans[best, d, e]  # [rewards, 2, E, H]
+    pooled_returns = returns[best[:, None], np.arange(len(thetas))[None, :, None, None], d, e]
+    metrics = [ev.summarise(jax.device_get(ev.rollout_plans(pooled[r], p, spawn, steps)))
+               for r, p in enumerate(params)]
+    own_search = returns[np.arange(len(thetas)), np.arange(len(thetas))]  # [rewards, 2, E]
+    pooled_own = np.moveaxis(np.diagonal(pooled_returns, axis1=0, axis2=1), -1, 0)
+    flat = lambda x: x.reshape(*x.shape[:-2], -1)  # noqa: E731
     out = {"pedestrian": args.pedestrian, "episodes_per_direction": args.episodes,
            "seed": args.seed, "planner": vars(cfg), "behaviour": {}, "cross": {},
-           "outcomes": {}, "wall_s": None}
+           "outcomes": {}, "search_gain": float(np.mean(pooled_own - own_search)),
+           "wall_s": None}
     for axis, (name, governed) in enumerate(plots.GOVERNED.items()):
         low, high = 2 * axis, 2 * axis + 1
         out["behaviour"][name] = {
             m: {"theta_-2": metrics[low][m], "theta_+2": metrics[high][m],
                 "relative_difference": relative_difference(metrics[high][m], metrics[low][m])}
             for m in governed}
-        out["cross"][name] = {}
+        same = (pooled[low] == pooled[high]).all(axis=-1)
+        out["cross"][name] = {"same_drive_share": float(same.mean())}
         for own, other in ((low, high), (high, low)):
-            mine, theirs = returns[own][own], returns[other][own]
+            mine, theirs = flat(pooled_returns[own, own]), flat(pooled_returns[other, own])
             out["cross"][name][f"theta_{thetas[own][axis]:+d}_own_reward"] = {
-                "own_plan_return": float(mine.mean()), "other_plan_return": float(theirs.mean()),
+                "own_drive_return": float(mine.mean()),
+                "other_drive_return": float(theirs.mean()),
                 "outcome": int(crosseval.paired_outcomes(mine, theirs))}
     for t, m in zip(thetas, metrics, strict=True):
         out["outcomes"]["_".join(f"{x:+d}" for x in t)] = {
             k: m[k] for k in ("goal_rate", "collision_rate", "mean_return")}
     out["wall_s"] = time.monotonic() - started
+    if zoo is not None:
+        out["zoo"] = zoo_corners(zoo, rows, args.pedestrian, args.episodes, args.seed)
     text = json.dumps(strict_json(out), indent=2)
     print(text)
     if args.json:

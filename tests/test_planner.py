@@ -61,3 +61,18 @@ def test_the_planner_escapes_a_pedestrian_that_straight_ahead_hits():
     assert replay["goal"][d, 0] and not replay["collision"][d, 0]
     np.testing.assert_allclose(score, replay["return"][:, 0], rtol=1e-6)
     assert -200 < score[d] < 0  # a swerve costs a little; a collision would cost thousands
+
+
+def test_a_plan_for_unseen_walks_is_scored_by_its_mean_over_them():
+    from jaxcross.core.draws import uniform
+    from jaxcross.learn.planner import MISSED_GOAL
+
+    spawn, steps = jax.device_get(ev.episode_tables(2, 1, HORIZON))
+    cfg = PlannerConfig(samples=64, elites=8, iterations=3, futures=4)
+    key = jax.random.key(5)
+    plans, score = jax.device_get(plan_episode(PARAMS, spawn[:, 0], steps[:, 0], key, cfg))
+    walks = uniform(jax.random.split(key)[1], (2, 4, HORIZON, steps.shape[-1]))  # the search's
+    acc = jax.device_get(ev.rollout_plans(np.repeat(plans[:, None], 4, axis=1), PARAMS,
+                                          np.repeat(spawn, 4, axis=1), walks))
+    expected = np.where(acc["goal"], acc["return"], acc["return"] - MISSED_GOAL).mean(axis=1)
+    np.testing.assert_allclose(score, expected, rtol=1e-5)

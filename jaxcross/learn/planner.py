@@ -12,7 +12,10 @@ distributions, smoothed by ``smoothing``; the best plan seen is kept.
 
 A planner that knows the future needs no safety margin, so its drives are an optimistic bound:
 how each θ's reward would have the car trade speed, distance and steering when nothing is
-uncertain. ``benchmarks/reward_optimum.py`` compares them across θ.
+uncertain. With ``futures`` it plans for walks it has not seen instead (the spawn known, the
+pedestrian's draws fresh), so the plan must keep clear of every likely walk, and the rewards'
+trade-offs between margins of speed, distance and steering show. ``benchmarks/reward_optimum.py``
+compares them across θ.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
+from jaxcross.core.draws import uniform
 from jaxcross.core.types import EnvParams
 from jaxcross.learn.evaluate import rollout_plans
 
@@ -40,6 +44,11 @@ class PlannerConfig:
     elites: int = 64
     iterations: int = 40
     smoothing: float = 0.3
+    futures: int = 0
+    """0: every plan is scored on the episode's own pedestrian draws (the future known). K > 0:
+    by its mean score over K walks drawn afresh from the same spawn (the future unknown, only
+    the pedestrian's law known): a drive the car could commit to at the start, so it keeps
+    the margins an uncertain walk needs."""
 
 
 def segment_plan(direction, actions, durations, horizon: int) -> jax.Array:
@@ -54,7 +63,8 @@ def segment_plan(direction, actions, durations, horizon: int) -> jax.Array:
 
 def plan_episode(params: EnvParams, spawn, steps, key, cfg: PlannerConfig = PlannerConfig()):
     """The best plans found for one episode in both directions: (plans int32[2, horizon],
-    scores [2]: the return, less ``MISSED_GOAL`` where the goal is never reached). ``spawn``
+    scores [2]: the return, less ``MISSED_GOAL`` where the goal is never reached, averaged
+    over the walks ``cfg.futures`` draws when it draws them). ``spawn``
     [2, RESET_DRAWS] and ``steps`` [2, horizon, PED_DRAWS] are the episode's rows of the draw
     tables; the horizon must cover the params' time limit."""
     return _plan(params, jnp.asarray(spawn), jnp.asarray(steps), key, cfg)
@@ -63,16 +73,22 @@ def plan_episode(params: EnvParams, spawn, steps, key, cfg: PlannerConfig = Plan
 @functools.partial(jax.jit, static_argnames=("cfg",))
 def _plan(params, spawn, steps, key, cfg: PlannerConfig):
     n, horizon = cfg.samples, steps.shape[1]
-    tile = lambda x: jnp.broadcast_to(x[:, None], (2, n, *x.shape[1:]))  # noqa: E731
-    spawn_n, steps_n = tile(spawn), tile(steps)
+    key, k_futures = jax.random.split(key)
+    walks = (uniform(k_futures, (2, cfg.futures, *steps.shape[1:])) if cfg.futures
+             else steps[:, None])  # [2, K, horizon, PED_DRAWS]
+    k = walks.shape[1]
+    spawn_nk = jnp.broadcast_to(spawn[:, None], (2, n * k, spawn.shape[-1]))
+    steps_nk = jnp.broadcast_to(walks[:, None], (2, n, *walks.shape[1:])).reshape(
+        2, n * k, *walks.shape[2:])
     plans_of = jax.vmap(jax.vmap(lambda d, a, t: segment_plan(d, a, t, horizon),
                                  in_axes=(None, 0, 0)))
     directions = jnp.arange(2)
 
     def scored(actions, durations):
-        acc = rollout_plans(plans_of(directions, actions, durations), params, spawn_n, steps_n)
+        plans = jnp.repeat(plans_of(directions, actions, durations), k, axis=1)
+        acc = rollout_plans(plans, params, spawn_nk, steps_nk)
         ret = jnp.nan_to_num(acc["return"], neginf=-jnp.finfo(jnp.float32).max / 4)
-        return jnp.where(acc["goal"], ret, ret - MISSED_GOAL)
+        return jnp.where(acc["goal"], ret, ret - MISSED_GOAL).reshape(2, n, k).mean(axis=-1)
 
     def iteration(carry, k):
         la, ld, best_score, best_a, best_d = carry
