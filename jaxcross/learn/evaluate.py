@@ -8,7 +8,9 @@ ours and the published zoo — and one pedestrian and the next — are compared 
 One rollout engine (``_rollout``, on ``jaxcross.learn.rollout``'s step, which the simulated
 sessions share) serves everything: the outcome rates, the behaviour metrics, the dash records
 of the adversarial check and, for the cross-evaluation (``jaxcross.learn.crosseval``), the
-return under every reward variant.
+return under every reward variant. It takes its driver: a Q-network's greedy action
+(``greedy``), or fixed action sequences (``planned``, through ``rollout_plans``: the plans of
+``jaxcross.learn.planner``), so a plan is measured exactly as a model is.
 
 Per model (``summarise``): ``goal_rate``, ``collision_rate``, ``timeout_rate``, ``mean_return``
 (−inf after a reference collision), ``mean_return_no_collision``, ``steps_to_goal`` (mean over
