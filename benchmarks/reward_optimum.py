@@ -102,10 +102,12 @@ def main(argv: list[str] | None = None) -> int:
                         "drive on the same episodes")
     parser.add_argument("--json", type=Path, help="also write the JSON here")
     args = parser.parse_args(argv)
-    if args.episodes < 2 or args.samples < PlannerConfig.elites or args.futures < 0:
-        parser.error(f"--episodes must be at least 2, --samples at least "
-                     f"{PlannerConfig.elites} and --futures at least 0")
-    cfg = PlannerConfig(samples=args.samples, futures=args.futures)
+    if args.episodes < 2:
+        parser.error("--episodes must be at least 2")
+    try:
+        cfg = PlannerConfig(samples=args.samples, futures=args.futures)
+    except ValueError as err:
+        parser.error(str(err))
     thetas = corner_thetas()
     try:  # a bad zoo fails before the planning, not after
         zoo = load(args.zoo) if args.zoo else None

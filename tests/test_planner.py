@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import numpy as np
+import pytest
 from test_evaluate import UNIT_SCALE, ZERO_SHIFT, oracle_rollout, stack, zigzag_policy
 
 from jaxcross.core.presets import make_params, straight_steps
@@ -76,3 +77,10 @@ def test_a_plan_for_unseen_walks_is_scored_by_its_mean_over_them():
                                           np.repeat(spawn, 4, axis=1), walks))
     expected = np.where(acc["goal"], acc["return"], acc["return"] - MISSED_GOAL).mean(axis=1)
     np.testing.assert_allclose(score, expected, rtol=1e-5)
+
+
+def test_a_planner_setting_out_of_range_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"elites \(65\) must be at most samples \(64\)"):
+        PlannerConfig(samples=64, elites=65)
+    with pytest.raises(ValueError, match="PlannerConfig.iterations must be at least 1"):
+        PlannerConfig(iterations=0)

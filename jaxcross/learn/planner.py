@@ -39,16 +39,33 @@ class PlannerConfig:
     """The search's settings (see the module docstring)."""
 
     segments: int = 5
+    """Pieces of (action, duration) before the straight drive to the goal."""
     max_duration: int = 48
+    """Steps a piece lasts at most (0 skips it)."""
     samples: int = 2048
+    """Plans drawn per iteration and direction."""
     elites: int = 64
+    """The best plans of an iteration, which refit the distributions."""
     iterations: int = 40
     smoothing: float = 0.3
+    """Weight of the old distribution in each refit (the elites' frequencies take the rest)."""
     futures: int = 0
     """0: every plan is scored on the episode's own pedestrian draws (the future known). K > 0:
     by its mean score over K walks drawn afresh from the same spawn (the future unknown, only
     the pedestrian's law known): a drive the car could commit to at the start, so it keeps
     the margins an uncertain walk needs."""
+
+    def __post_init__(self):
+        for name in ("segments", "max_duration", "samples", "elites", "iterations"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"PlannerConfig.{name} must be at least 1, got "
+                                 f"{getattr(self, name)}")
+        if self.elites > self.samples:
+            raise ValueError(f"PlannerConfig.elites ({self.elites}) must be at most samples "
+                             f"({self.samples})")
+        if not 0 <= self.smoothing < 1 or self.futures < 0:
+            raise ValueError(f"PlannerConfig.smoothing must be in [0, 1) and futures at least "
+                             f"0, got {self.smoothing} and {self.futures}")
 
 
 def segment_plan(direction, actions, durations, horizon: int) -> jax.Array:
