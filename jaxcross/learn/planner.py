@@ -93,29 +93,31 @@ def _plan(params, spawn, steps, key, cfg: PlannerConfig):
     key, k_futures = jax.random.split(key)
     walks = (uniform(k_futures, (2, cfg.futures, *steps.shape[1:])) if cfg.futures
              else steps[:, None])  # [2, K, horizon, PED_DRAWS]
-    k = walks.shape[1]
-    spawn_nk = jnp.broadcast_to(spawn[:, None], (2, n * k, spawn.shape[-1]))
+    per_plan = walks.shape[1]
+    spawn_nk = jnp.broadcast_to(spawn[:, None], (2, n * per_plan, spawn.shape[-1]))
     steps_nk = jnp.broadcast_to(walks[:, None], (2, n, *walks.shape[1:])).reshape(
-        2, n * k, *walks.shape[2:])
+        2, n * per_plan, *walks.shape[2:])
     plans_of = jax.vmap(jax.vmap(lambda d, a, t: segment_plan(d, a, t, horizon),
                                  in_axes=(None, 0, 0)))
     directions = jnp.arange(2)
 
     def scored(actions, durations):
-        plans = jnp.repeat(plans_of(directions, actions, durations), k, axis=1)
+        plans = jnp.repeat(plans_of(directions, actions, durations), per_plan, axis=1)
         acc = rollout_plans(plans, params, spawn_nk, steps_nk)
         ret = jnp.nan_to_num(acc["return"], neginf=-jnp.finfo(jnp.float32).max / 4)
-        return jnp.where(acc["goal"], ret, ret - MISSED_GOAL).reshape(2, n, k).mean(axis=-1)
+        score = jnp.where(acc["goal"], ret, ret - MISSED_GOAL)
+        return score.reshape(2, n, per_plan).mean(axis=-1)
 
-    def iteration(carry, k):
-        la, ld, best_score, best_a, best_d = carry
-        ka, kd = jax.random.split(k)
+    def iteration(carry, step_key):
+        la, ld, _, best_a, best_d = carry
+        ka, kd = jax.random.split(step_key)
         actions = jax.random.categorical(ka, la[:, None], shape=(2, n, cfg.segments))
         durations = jax.random.categorical(kd, ld[:, None], shape=(2, n, cfg.segments))
         actions, durations = actions.at[:, 0].set(best_a), durations.at[:, 0].set(best_d)
         score = scored(actions, durations)  # [2, n]; sample 0 is the best plan so far
         elite = jnp.argsort(-score, axis=1)[:, :cfg.elites]
         pick = lambda x: jnp.take_along_axis(x, elite[..., None], axis=1)  # noqa: E731
+        # the elites' frequencies keep a 5% floor, so no choice dies out for good
         refit = lambda logits, x, size: jnp.log(  # noqa: E731
             cfg.smoothing * jax.nn.softmax(logits)
             + (1 - cfg.smoothing) * (0.95 * jax.nn.one_hot(x, size).mean(1) + 0.05 / size))
@@ -125,6 +127,7 @@ def _plan(params, spawn, steps, key, cfg: PlannerConfig):
                 score[rows, top], actions[rows, top], durations[rows, top]), None
 
     la = jnp.zeros((2, cfg.segments, 25))
+    # durations start leaning to 0 (the piece skipped): most drives need few pieces
     ld = jnp.zeros((2, cfg.segments, cfg.max_duration + 1)).at[..., 0].set(2.0)
     none = jnp.zeros((2, cfg.segments), jnp.int32)  # straight ahead: the first incumbent
     start = (la, ld, jnp.full(2, -jnp.inf), none, none)
