@@ -143,8 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     flat = lambda x: x.reshape(*x.shape[:-2], -1)  # noqa: E731
     out = {"pedestrian": args.pedestrian, "episodes_per_direction": args.episodes,
            "seed": args.seed, "planner": vars(cfg), "behaviour": {}, "cross": {},
-           "outcomes": {}, "search_gain": float(np.mean(pooled_own - own_search)),
-           "wall_s": None}
+           "outcomes": {}, "search_gain": float(np.mean(pooled_own - own_search))}
     for axis, (name, governed) in enumerate(plots.GOVERNED.items()):
         low, high = 2 * axis, 2 * axis + 1
         out["behaviour"][name] = {

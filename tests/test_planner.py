@@ -7,9 +7,16 @@ import numpy as np
 import pytest
 from test_evaluate import UNIT_SCALE, ZERO_SHIFT, oracle_rollout, stack, zigzag_policy
 
+from jaxcross.core.draws import uniform
 from jaxcross.core.presets import make_params, straight_steps
 from jaxcross.learn import evaluate as ev
-from jaxcross.learn.planner import FULL_AHEAD, PlannerConfig, plan_episode, segment_plan
+from jaxcross.learn.planner import (
+    FULL_AHEAD,
+    MISSED_GOAL,
+    PlannerConfig,
+    plan_episode,
+    segment_plan,
+)
 
 PARAMS = make_params("paper", (0, 0, 0), pedestrian="paper", observe_motion=True)
 HORIZON = int(np.max(np.asarray(PARAMS.time_limit))) + 1
@@ -65,9 +72,6 @@ def test_the_planner_escapes_a_pedestrian_that_straight_ahead_hits():
 
 
 def test_a_plan_for_unseen_walks_is_scored_by_its_mean_over_them():
-    from jaxcross.core.draws import uniform
-    from jaxcross.learn.planner import MISSED_GOAL
-
     spawn, steps = jax.device_get(ev.episode_tables(2, 1, HORIZON))
     cfg = PlannerConfig(samples=64, elites=8, iterations=3, futures=4)
     key = jax.random.key(5)

@@ -61,10 +61,9 @@ def _params(specs: list[ModelSpec], cfg, pedestrian: str | None = None):
                                      observe_motion=cfg.observe_motion) for s in specs])
 
 
-def _training_params(specs: list[ModelSpec], cfg):
-    """``_params`` as the learners see them: the mixture with the run's own share of paper
-    walks (``cfg.paper_share``); selection and evaluation keep the standard mixture."""
-    params = _params(specs, cfg)
+def _for_training(params, cfg):
+    """``_params``' params as the learners see them: the mixture with the run's own share of
+    paper walks (``cfg.paper_share``); selection and evaluation keep the standard mixture."""
     if cfg.pedestrian != "mixture":
         return params
     return params.replace(heading_share=np.full_like(params.heading_share, cfg.paper_share))
@@ -144,7 +143,7 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     heads = len(specs) // groups
     flat = _params(specs, cfg)
     params = jax.tree.map(lambda x: x.reshape(groups, heads, *x.shape[1:]),
-                          _training_params(specs, cfg))
+                          _for_training(flat, cfg))
     start = relabel.heads_from_net(jax.tree.map(jax.numpy.asarray, base_online), heads)
     start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
     group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
@@ -206,12 +205,13 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     # Phase 1: base shaped + fixed, from scratch.
     base_cfg = cfg.base_learner
     specs = _padded(base_specs)
-    params = _training_params(specs, cfg)
+    selection = _params(specs, cfg)
+    params = _for_training(selection, cfg)
     models = sharding.build_sharded(lambda k, p: trainer.init_models(k, p, base_cfg),
                                    (_keys(cfg.seed, 1, specs), params), sharding.model_mesh())
     _, kept = runner.run_phase("base", models, params, base_cfg,
                                model_names=[s.name for s in base_specs],
-                               select=_selector(cfg, _params(specs, cfg)),
+                               select=_selector(cfg, selection),
                                selections=cfg.base_selections or cfg.selections, **common)
     base_online = jax.tree.map(lambda x: np.asarray(x[0]), kept)
     fixed_online = jax.tree.map(lambda x: np.asarray(x[1]), kept)
