@@ -45,6 +45,14 @@ def test_masked_argmax_prefers_a_valid_lower_q_over_an_invalid_higher_one():
     assert float(dqn.masked_max(q, mask)) == 7.0
 
 
+def test_masked_argmax_breaks_ties_to_the_lowest_valid_id_as_argmax_does():
+    q = jnp.zeros((3, NUM_ACTIONS)).at[:, [4, 9, 17]].set(2.0)  # a three-way tie per row
+    mask = jnp.ones((3, NUM_ACTIONS), bool).at[1, 4].set(False).at[2, [4, 9]].set(False)
+    np.testing.assert_array_equal(np.asarray(_argmax(q, mask)), [4, 9, 17])
+    np.testing.assert_array_equal(np.asarray(_argmax(jnp.zeros((2, NUM_ACTIONS)), jnp.ones(
+        (2, NUM_ACTIONS), bool))), np.argmax(np.zeros((2, NUM_ACTIONS)), axis=-1))
+
+
 def _samples(epsilon, softmax, q, mask, n=20_000):
     keys = jax.random.split(jax.random.key(0), n)
     fn = jax.jit(jax.vmap(lambda k: dqn.explore(k, q, mask, epsilon, softmax)))

@@ -127,8 +127,8 @@ def test_every_head_learns_from_the_shared_stream_and_the_heads_diverge():
     for _ in range(cfg.iterations // cfg.chunk_iterations):
         groups = chunk(groups, params)
     groups, report = relabel.take_stats(groups)
-    kernel = np.asarray(groups.online["heads"]["kernel"][0])
-    assert not np.allclose(kernel[0], kernel[1])  # the heads started equal and diverged
+    kernel = np.asarray(groups.online["heads"]["kernel"][0])  # [64, heads, 25]
+    assert not np.allclose(kernel[:, 0], kernel[:, 1])  # the heads started equal and diverged
     assert np.all(report["episodes"] > 0)  # every head drove episodes
     assert np.all(np.isfinite(report["loss"]))
     torso_moved = np.asarray(groups.online["torso"]["Dense_0"]["kernel"][0]) - np.asarray(
@@ -181,19 +181,19 @@ def test_drive_logits_give_the_fixed_head_its_share_and_padding_none():
 
 
 @pytest.mark.parametrize("pedestrian, trained", [("mixture", 0.5), ("slow", 0.0)])
-def test_the_heads_train_on_the_runs_paper_share_and_are_selected_on_the_standard_mixture(
+def test_the_heads_train_on_the_runs_paper_share_and_are_selected_on_the_selection_share(
         pedestrian, trained):
-    from jaxcross.core.presets import MIXTURE_HEADING_SHARE
     from jaxcross.learn.config import TrainConfig
     from jaxcross.learn.pipeline import ModelSpec, head_groups, phase_models
 
-    cfg = TrainConfig.quick({"paper_share": 0.5, "pedestrian": pedestrian,
-                             "buffer_size": 256, "finetune.groups": 2})
+    cfg = TrainConfig.quick({"paper_share": 0.5, "select_paper_share": 0.35,
+                             "pedestrian": pedestrian, "buffer_size": 256,
+                             "finetune.groups": 2})
     base = trainer.init_models(jax.random.key(0)[None], stack_params([make_params()]),
                                cfg.base_learner)
     net = jax.tree.map(lambda x: np.asarray(x[0]), trainer.PER_MODEL.nets(base))
     specs = [*phase_models(cfg)[1][:3], ModelSpec("fixed#head", "fixed", (0, 0, 0))]
     _, params, flat = head_groups(cfg, cfg.finetune_learner, specs, net)
-    selected = MIXTURE_HEADING_SHARE if pedestrian == "mixture" else 0.0
+    selected = 0.35 if pedestrian == "mixture" else 0.0
     np.testing.assert_allclose(np.asarray(params.heading_share), trained)
     np.testing.assert_allclose(np.asarray(flat.heading_share), selected)

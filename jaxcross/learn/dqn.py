@@ -69,8 +69,16 @@ def init_network(key: jax.Array, hidden: Sequence[int]):
 
 
 def masked_argmax(q: jax.Array, mask: jax.Array) -> jax.Array:
-    """The action id with the highest Q among valid actions (over the last axis)."""
-    return jnp.argmax(jnp.where(mask, q, -jnp.inf), axis=-1)
+    """The action id with the highest Q among valid actions (over the last axis), the lowest
+    such id on a tie, as ``jnp.argmax``. Written as a max, then the lowest id that reaches it:
+    two plain reductions, which XLA's CPU backend vectorises, where ``jnp.argmax``'s paired
+    (value, index) reduction took it 1.5 of a phase-2 group's 10.5 ms per iteration. (A NaN
+    Q-value, which training never produces, gives the last action rather than its own id.)"""
+    masked = jnp.where(mask, q, -jnp.inf)
+    ids = jnp.arange(q.shape[-1], dtype=jnp.int32)
+    first = jnp.min(jnp.where(masked == masked.max(axis=-1, keepdims=True), ids, q.shape[-1]),
+                    axis=-1)
+    return jnp.minimum(first, q.shape[-1] - 1)
 
 
 def masked_max(q: jax.Array, mask: jax.Array) -> jax.Array:

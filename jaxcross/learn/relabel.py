@@ -85,7 +85,7 @@ class HeadStats:
 class GroupState:
     """Everything one group of heads carries through training."""
 
-    online: dict  # {"torso": flax Dense params, "heads": {"kernel" [H, 64, 25], "bias" [H, 25]}}
+    online: dict  # {"torso": flax Dense params, "heads": {"kernel" [64, H, 25], "bias" [H, 25]}}
     target: dict
     average: dict  # what is scored, kept and exported (``trainer.moving_average``)
     opt_state: optax.OptState
@@ -122,18 +122,21 @@ def heads_from_net(net: dict, heads: int) -> dict:
     dense = net["params"]
     last = f"Dense_{len(dense) - 1}"
     torso = {k: v for k, v in dense.items() if k != last}
-    tile = lambda x: jnp.broadcast_to(x, (heads, *x.shape))  # noqa: E731
-    return {"torso": torso, "heads": {"kernel": tile(dense[last]["kernel"]),
-                                      "bias": tile(dense[last]["bias"])}}
+    kernel, bias = dense[last]["kernel"], dense[last]["bias"]
+    return {"torso": torso,
+            "heads": {"kernel": jnp.broadcast_to(kernel[:, None], (kernel.shape[0], heads,
+                                                                   kernel.shape[1])),
+                      "bias": jnp.broadcast_to(bias, (heads, *bias.shape))}}
 
 
 def head_nets(online: dict) -> dict:
     """One flax-layout MLP per head: {"params": {"Dense_0": ..., "Dense_L": ...}} with a leading
     head axis on every leaf (the torso repeated)."""
-    heads = online["heads"]["kernel"].shape[0]
+    heads = online["heads"]["bias"].shape[0]
     tile = lambda x: jnp.broadcast_to(x, (heads, *x.shape))  # noqa: E731
     dense = {k: jax.tree.map(tile, v) for k, v in online["torso"].items()}
-    dense[f"Dense_{len(dense)}"] = online["heads"]
+    dense[f"Dense_{len(dense)}"] = {"kernel": jnp.moveaxis(online["heads"]["kernel"], 1, 0),
+                                    "bias": online["heads"]["bias"]}
     return {"params": dense}
 
 
@@ -149,14 +152,17 @@ def torso(online: dict, features: jax.Array) -> jax.Array:
 def all_heads(online: dict, features: jax.Array) -> jax.Array:
     """Q-values of every head: float[B, H, 25]."""
     z = torso(online, features)
-    return jnp.einsum("bk,hka->bha", z, online["heads"]["kernel"]) + online["heads"]["bias"]
+    kernel = online["heads"]["kernel"]
+    width, heads, actions = kernel.shape
+    q = z @ kernel.reshape(width, heads * actions)
+    return q.reshape(*z.shape[:-1], heads, actions) + online["heads"]["bias"]
 
 
 def own_heads(online: dict, features: jax.Array, head: jax.Array) -> jax.Array:
     """Q-values of each row's own head: float[B, 25]."""
     z = torso(online, features)
-    kernel, bias = online["heads"]["kernel"][head], online["heads"]["bias"][head]
-    return jnp.einsum("bk,bka->ba", z, kernel) + bias
+    kernel, bias = online["heads"]["kernel"][:, head], online["heads"]["bias"][head]
+    return jnp.einsum("bk,kba->ba", z, kernel) + bias
 
 
 def init_group(key, params: EnvParams, cfg: LearnerConfig, online: dict,
@@ -165,7 +171,7 @@ def init_group(key, params: EnvParams, cfg: LearnerConfig, online: dict,
     with an empty buffer; head h drives a share ∝ exp(``drive_logits[h]``) of the episodes."""
     k_env, k_head, k_run = jax.random.split(key, 3)
     n, e = cfg.buffer_size, cfg.envs_per_model
-    heads = online["heads"]["kernel"].shape[0]
+    heads = online["heads"]["bias"].shape[0]
     buffer = LabelledBuffer(
         obs=jnp.zeros((n, OBS_SIZE), jnp.float32), action=jnp.zeros(n, jnp.int32),
         rewards=jnp.zeros((n, heads), jnp.float32),
@@ -215,7 +221,9 @@ def _sample(key, buffer: LabelledBuffer, iteration, cfg: LearnerConfig):
     """A uniform batch of n-step transitions with every head's discounted n-step return."""
     rows = nstep_rows(key, buffer.done, iteration, cfg)
     weight = rows.alive * rows.discounts  # [n, B]
-    rewards = jnp.sum(buffer.rewards[rows.index] * weight[..., None], axis=0)  # [B, H]
+    # One gathered row of rewards [B, H] per step, summed as it goes: a sum over the stacked
+    # [n, B, H] gather took XLA's CPU backend 2.2 of a group's 10.5 ms per iteration.
+    rewards = sum(buffer.rewards[rows.index[k]] * weight[k][:, None] for k in range(cfg.n_step))
     batch = (buffer.obs[rows.first], buffer.action[rows.first], buffer.next_obs[rows.last],
              buffer.terminated[rows.last], rows.discount)
     return batch, rewards
@@ -223,7 +231,7 @@ def _sample(key, buffer: LabelledBuffer, iteration, cfg: LearnerConfig):
 
 def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupState:
     e, n = cfg.envs_per_model, cfg.buffer_size
-    heads = g.online["heads"]["kernel"].shape[0]
+    heads = g.online["heads"]["bias"].shape[0]
     key, k_act, k_env, k_sample, k_head = jax.random.split(g.key, 5)
     env_params = jax.tree.map(lambda x: x[0], params)  # the dynamics do not depend on θ
 
