@@ -164,6 +164,12 @@ class TrainConfig:
     "mixture" (the other episodes: the participant-like walkers, equally likely). Training
     only: the "mixture" every evaluation and selection runs on keeps its own share
     (presets.MIXTURE_HEADING_SHARE, 0.2), so figures stay comparable across runs."""
+    select_paper_share: float = 0.5
+    """Share of the best-weights selection's held-out episodes walked by the paper's steady walk
+    when the pedestrian is "mixture" (the rest: the participant-like walkers). Above the
+    standard mixture's 0.2, so that the selection's safety gate sees enough of the walk the
+    zoo collides with most (at 0.2, a 5% collision rate with it is 1% of the selection's
+    episodes, inside the gate); the final evaluation keeps the standard mixture."""
     observe_motion: bool = True
     """The models see the pedestrian's last displacement in the observation's unused slot
     (EnvParams.observe_motion), so a pedestrian who stands and one who walks look different.
@@ -337,6 +343,7 @@ _PHASE = {"iterations": _AT_LEAST_1, "envs": _AT_LEAST_1, "batch": _AT_LEAST_1,
 RANGES = {
     "seed": (lambda v: 0 <= v < 2**31, "in [0, 2**31)"),
     "seeds_per_variant": _AT_LEAST_1, "paper_share": _PROBABILITY,
+    "select_paper_share": _PROBABILITY,
     "hidden": (lambda v: len(v) >= 1 and min(v) >= 1, "one or more widths, each at least 1"),
     **{f"base.{k}": v for k, v in _PHASE.items()},
     **{f"finetune.{k}": v for k, v in _PHASE.items()},
@@ -407,7 +414,7 @@ def load_config(path: Path) -> TrainConfig:
 
 ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random_starts": 0.0,
          "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0,
-         "paper_share": 0.2}
+         "paper_share": 0.2, "select_paper_share": 0.2}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 

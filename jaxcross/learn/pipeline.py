@@ -61,12 +61,24 @@ def _params(specs: list[ModelSpec], cfg, pedestrian: str | None = None):
                                      observe_motion=cfg.observe_motion) for s in specs])
 
 
-def _for_training(params, cfg):
-    """``_params``' params as the learners see them: the mixture with the run's own share of
-    paper walks (``cfg.paper_share``); selection and evaluation keep the standard mixture."""
+def _paper_share(params, cfg, share: float):
+    """``_params``' params with ``share`` of the mixture's episodes walked the paper's way (any
+    other pedestrian unchanged)."""
     if cfg.pedestrian != "mixture":
         return params
-    return params.replace(heading_share=np.full_like(params.heading_share, cfg.paper_share))
+    return params.replace(heading_share=np.full_like(params.heading_share, share))
+
+
+def _for_training(params, cfg):
+    """``_params``' params as the learners see them: the mixture with the run's own share of
+    paper walks (``cfg.paper_share``); the final evaluation keeps the standard mixture."""
+    return _paper_share(params, cfg, cfg.paper_share)
+
+
+def _for_selection(params, cfg):
+    """``_params``' params as best-weights selection plays them: the mixture with
+    ``cfg.select_paper_share`` of paper walks."""
+    return _paper_share(params, cfg, cfg.select_paper_share)
 
 
 def _keys(seed: int, phase: int, specs: list[ModelSpec]) -> jax.Array:
@@ -144,6 +156,7 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     flat = _params(specs, cfg)
     params = jax.tree.map(lambda x: x.reshape(groups, heads, *x.shape[1:]),
                           _for_training(flat, cfg))
+    flat = _for_selection(flat, cfg)
     start = relabel.heads_from_net(jax.tree.map(jax.numpy.asarray, base_online), heads)
     start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
     group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
@@ -177,7 +190,7 @@ def _better_fixed(cfg, from_scratch, head):
         return head
     spec = ModelSpec("fixed", "fixed", (0, 0, 0))
     both = jax.tree.map(lambda a, b: np.stack([a, b]), from_scratch, head)
-    chosen = _selector(cfg, _params([spec, spec], cfg))(both)
+    chosen = _selector(cfg, _for_selection(_params([spec, spec], cfg), cfg))(both)
     rank = [(bool(chosen.safe[i]), float(chosen.score[i])) for i in (0, 1)]
     return head if rank[1] >= rank[0] else from_scratch
 
@@ -207,6 +220,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     specs = _padded(base_specs)
     selection = _params(specs, cfg)
     params = _for_training(selection, cfg)
+    selection = _for_selection(selection, cfg)
     models = sharding.build_sharded(lambda k, p: trainer.init_models(k, p, base_cfg),
                                    (_keys(cfg.seed, 1, specs), params), sharding.model_mesh())
     _, kept = runner.run_phase("base", models, params, base_cfg,
