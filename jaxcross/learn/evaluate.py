@@ -106,162 +106,87 @@ class Episode(NamedTuple):
     acc: dict  # the per-episode accumulators (``_initial_acc``)
 
 
-class Lane(NamedTuple):
-    """The carry of one lane: the episodes it plays one after the other."""
-
-    index: jax.Array  # int32: which of the lane's episodes is being played
-    episode: Episode
-    out: dict  # the finished episodes' accumulators, leading axis: the lane's episodes
-
-
-EPISODES_PER_LANE = 8
-"""Episodes each vectorised lane of ``_rollout`` plays in turn, starting the next as soon as
-one ends. A batch of lanes runs until its slowest lane is done, so one lane per episode costs
-the longest episode's steps for every episode: 581 steps for a mean of 196 (16 models of a
-default zoo, 1,000 mixture episodes per direction). With 8 per lane the lanes' step counts
-even out, but each step also records and restarts episodes: that evaluation took 4.5–5.6 s
-against 5.4–6.2 s with one lane per episode (three alternating runs each, 2-core CPU)."""
-
-
-def _rollout(act: Callable, model, params: EnvParams, spawn, steps, horizon: int,
+def _rollout(act: Callable, params: EnvParams, spawn, steps, horizon: int,
              variant_reward: Callable | None = None, variants=None, plans=None):
-    """One driver per model on every episode of both directions; per-episode accumulators with
-    leading axes [models, 2, episodes]. ``model`` (any pytree) and ``params`` have a leading
-    model axis; ``act(model_row, play, plan)`` gives the action of each step from the model's
-    row, the episode's carry and its row of ``plans`` [2, episodes, ...] (None: no plans).
-    ``variant_reward(variants, terms, collision=, offroad=, goal=, direction=)`` (a static
-    function) adds each step's reward under every variant of ``variants`` to
-    ``variant_returns`` [models, 2, episodes, V].
-
-    Each lane of the vectorised loop plays ``EPISODES_PER_LANE`` episodes in turn; an episode's
-    steps and records depend only on its own draws, never on its lane. The one loop runs over
-    every model, direction and lane at once (the vmaps inside it): a loop vmapped from outside
-    would select its whole carry, the finished episodes' records included, at every step."""
+    """One driver on every episode of both directions; per-episode accumulators with leading
+    axes [2, episodes]. ``act(play, plan)`` gives the action of each step from the episode's
+    carry and its row of ``plans`` [2, episodes, ...] (None: no plans). ``variant_reward(
+    variants, terms, collision=, offroad=, goal=, direction=)`` (a static function) adds each
+    step's reward under every variant of ``variants`` to ``variant_returns`` [2, episodes, V]."""
     n_variants = None
     if variant_reward is not None:
         n_variants = jax.tree.leaves(variants)[0].shape[0]
     if plans is None:
         plans = jnp.zeros(spawn.shape[:2], jnp.int32)
-    episodes = spawn.shape[1]
-    per_lane = min(EPISODES_PER_LANE, episodes)
-    lanes = -(-episodes // per_lane)
-    # lane l plays episodes l·per_lane, ...; the last lane's spare slots replay the last one
-    order = np.minimum(np.arange(lanes * per_lane), episodes - 1).reshape(lanes, per_lane)
 
-    def begin(params, direction, spawn_draws) -> Episode:
+    def run(direction, spawn_draws, step_draws, plan):
         state = initial_state_with_draws(direction, spawn_draws, params)
-        return Episode(rollout.start(state), _initial_acc(state.ped.dtype, n_variants))
+        dtype = state.ped.dtype
 
-    def advance(model, params, episode: Episode, draws, plan) -> Episode:
-        play, acc = episode.play, episode.acc
-        action = act(model, play, plan)
-        step = rollout.play_step(play, action, draws, params)
-        state, walked, state2, info, live = (step.before, step.walked, step.after.state,
-                                             step.info, step.live)
-        taken = info["action"]
-        move = jnp.asarray(ACTION_MOVES)[taken]
-        moving = taken != NOOP
-        turned = (1.0 - info["steering_term"]) * jnp.pi
-        both_moving = moving & jnp.any(state.last_move != 0)
-        heading = taken % 8
-        changed = moving & (acc["last_direction"] >= 0) & (heading != acc["last_direction"])
-        met = state.ped_present & (rect_gap(state.car, state.ped) <= ENCOUNTER_PX)
-        gap = jnp.where(state.ped_present, rect_gap(state2.car, walked.ped), jnp.inf)
-        dash = live & walked.go & ~state.ped_go
-        count = lambda x: live & x  # noqa: E731
-        new = {
-            "return": acc["return"] + jnp.where(live, step.reward, 0.0),
-            "steps": acc["steps"] + live,
-            "goal": acc["goal"] | count(info["goal"]),
-            "collision": acc["collision"] | count(info["collision"]),
-            # a time-out ends the episode (truncated, or terminated in reference)
-            "timeout": acc["timeout"] | count(info["timeout"] & ~info["goal"]
-                                              & ~info["collision"]),
-            "speed": acc["speed"] + jnp.where(live, jnp.max(jnp.abs(move)), 0),
-            "turn": acc["turn"] + jnp.where(live & both_moving, turned, 0.0),
-            "turns": acc["turns"] + count(both_moving),
-            "stopped": acc["stopped"] + count(~moving),
-            "encounter": acc["encounter"] + count(met),
-            "encounter_stopped": acc["encounter_stopped"] + count(met & ~moving),
-            "encounter_speed": acc["encounter_speed"] + jnp.where(
-                live & met, jnp.max(jnp.abs(move)), 0),
-            "min_gap": jnp.where(live, jnp.minimum(acc["min_gap"], gap), acc["min_gap"]),
-            "direction_changes": acc["direction_changes"] + count(changed),
-            "last_direction": jnp.where(live & moving, heading, acc["last_direction"]),
-            "dash": acc["dash"] | dash,
-            "dash_car": jnp.where(dash, state.car, acc["dash_car"]),
-            "dash_ped": jnp.where(dash, state.ped, acc["dash_ped"]),
-            "dash_time": jnp.where(dash, state.time, acc["dash_time"]),
-        }
-        if variant_reward is not None:
-            terms = (info["speed_term"], info["position_term"], info["steering_term"])
-            per_variant = variant_reward(variants, terms, collision=info["collision"],
-                                         offroad=info["offroad"], goal=info["goal"],
-                                         direction=state.direction)
-            new["variant_returns"] = acc["variant_returns"] + jnp.where(
-                live, per_variant, 0.0)
-        return Episode(step.after, new)
+        def body(episode: Episode) -> Episode:
+            play, acc = episode.play, episode.acc
+            action = act(play, plan)
+            step = rollout.play_step(play, action, step_draws[play.t], params)
+            state, walked, state2, info, live = (step.before, step.walked, step.after.state,
+                                                 step.info, step.live)
+            taken = info["action"]
+            move = jnp.asarray(ACTION_MOVES)[taken]
+            moving = taken != NOOP
+            turned = (1.0 - info["steering_term"]) * jnp.pi
+            both_moving = moving & jnp.any(state.last_move != 0)
+            heading = taken % 8
+            changed = moving & (acc["last_direction"] >= 0) & (heading != acc["last_direction"])
+            met = state.ped_present & (rect_gap(state.car, state.ped) <= ENCOUNTER_PX)
+            gap = jnp.where(state.ped_present, rect_gap(state2.car, walked.ped), jnp.inf)
+            dash = live & walked.go & ~state.ped_go
+            count = lambda x: live & x  # noqa: E731
+            new = {
+                "return": acc["return"] + jnp.where(live, step.reward, 0.0),
+                "steps": acc["steps"] + live,
+                "goal": acc["goal"] | count(info["goal"]),
+                "collision": acc["collision"] | count(info["collision"]),
+                # a time-out ends the episode (truncated, or terminated in reference)
+                "timeout": acc["timeout"] | count(info["timeout"] & ~info["goal"]
+                                                  & ~info["collision"]),
+                "speed": acc["speed"] + jnp.where(live, jnp.max(jnp.abs(move)), 0),
+                "turn": acc["turn"] + jnp.where(live & both_moving, turned, 0.0),
+                "turns": acc["turns"] + count(both_moving),
+                "stopped": acc["stopped"] + count(~moving),
+                "encounter": acc["encounter"] + count(met),
+                "encounter_stopped": acc["encounter_stopped"] + count(met & ~moving),
+                "encounter_speed": acc["encounter_speed"] + jnp.where(
+                    live & met, jnp.max(jnp.abs(move)), 0),
+                "min_gap": jnp.where(live, jnp.minimum(acc["min_gap"], gap), acc["min_gap"]),
+                "direction_changes": acc["direction_changes"] + count(changed),
+                "last_direction": jnp.where(live & moving, heading, acc["last_direction"]),
+                "dash": acc["dash"] | dash,
+                "dash_car": jnp.where(dash, state.car, acc["dash_car"]),
+                "dash_ped": jnp.where(dash, state.ped, acc["dash_ped"]),
+                "dash_time": jnp.where(dash, state.time, acc["dash_time"]),
+            }
+            if variant_reward is not None:
+                terms = (info["speed_term"], info["position_term"], info["steering_term"])
+                per_variant = variant_reward(variants, terms, collision=info["collision"],
+                                             offroad=info["offroad"], goal=info["goal"],
+                                             direction=state.direction)
+                new["variant_returns"] = acc["variant_returns"] + jnp.where(
+                    live, per_variant, 0.0)
+            return Episode(step.after, new)
 
-    def lane_start(params, direction, spawn_draws) -> Lane:
-        first = begin(params, direction, spawn_draws[0])
-        out = jnp.zeros((per_lane, _packed_size(first.acc)), jnp.float32)
-        return Lane(jnp.zeros((), jnp.int32), first, out)
+        running = lambda e: (e.play.t < horizon) & ~e.play.done  # noqa: E731
+        start = Episode(rollout.start(state), _initial_acc(dtype, n_variants))
+        return jax.lax.while_loop(running, body, start).acc
 
-    def lane_step(model, params, direction, spawn_draws, step_draws, plan_rows,
-                  c: Lane) -> Lane:
-        """One step of a lane's episode; an ended one is recorded and the next begun. A lane
-        past its last episode changes nothing but its (unrecorded) episode."""
-        episode = advance(model, params, c.episode, step_draws[c.index, c.episode.play.t],
-                          plan_rows[c.index])
-        ended = episode.play.done | (episode.play.t >= horizon)
-        # a masked write, not a scatter: XLA's CPU scatter is a slow serial loop
-        slot = ended & (jnp.arange(per_lane) == c.index)
-        out = jnp.where(slot[:, None], _pack(episode.acc)[None], c.out)
-        index = jnp.minimum(c.index + ended, per_lane)
-        fresh = begin(params, direction, spawn_draws[jnp.minimum(index, per_lane - 1)])
-        episode = jax.tree.map(lambda f, e: jnp.where(ended, f, e), fresh, episode)
-        return Lane(index, episode, out)
-
-    tables = (jnp.arange(2), spawn[:, order], steps[:, order], plans[:, order])
-    starts = jax.vmap(jax.vmap(jax.vmap(lane_start, (None, None, 0)), (None, 0, 0)),
-                      (0, None, None))(params, *tables[:2])
-    step_all = jax.vmap(jax.vmap(jax.vmap(lane_step, (None, None, None, 0, 0, 0, 0)),
-                                 (None, None, 0, 0, 0, 0, 0)),
-                        (0, 0, None, None, None, None, 0))
-    out = jax.lax.while_loop(lambda c: jnp.any(c.index < per_lane),
-                             lambda c: step_all(model, params, *tables, c), starts).out
-    out = out.reshape(out.shape[0], 2, lanes * per_lane, out.shape[-1])[:, :, :episodes]
-    return _unpack(out, _initial_acc(spawn.dtype, n_variants))
+    per_episode = jax.vmap(run, in_axes=(None, 0, 0, 0))
+    return jax.vmap(per_episode)(jnp.arange(2), spawn, steps, plans)
 
 
-def _packed_size(acc: dict) -> int:
-    return sum(int(np.prod(np.shape(x))) for x in jax.tree.leaves(acc))
+def greedy(layers, shift, scale) -> Callable:
+    """``_rollout``'s driver for a Q-network: its greedy valid action."""
+    return lambda play, _: rollout.greedy_action(layers, shift, scale, play.obs)
 
 
-def _pack(acc: dict) -> jax.Array:
-    """An episode's accumulators as one float32 vector (every count, flag and position in them
-    is exact in float32): a finished episode's record is then one masked write, not one per
-    field."""
-    return jnp.concatenate([jnp.ravel(x).astype(jnp.float32) for x in jax.tree.leaves(acc)])
-
-
-def _unpack(packed: jax.Array, like: dict) -> dict:
-    """``_pack``'s inverse over the last axis of ``packed``, to ``like``'s fields and dtypes."""
-    leaves, treedef = jax.tree.flatten(like)
-    sizes = np.cumsum([int(np.prod(np.shape(x))) for x in leaves])[:-1]
-    parts = jnp.split(packed, sizes, axis=-1)
-    return jax.tree.unflatten(treedef, [
-        p.reshape(*p.shape[:-1], *np.shape(x)).astype(jnp.asarray(x).dtype)
-        for p, x in zip(parts, leaves, strict=True)])
-
-
-def greedy(shift, scale) -> Callable:
-    """``_rollout``'s driver for Q-networks (``model``: the stacked layers): the greedy valid
-    action."""
-    return lambda layers, play, _: rollout.greedy_action(layers, shift, scale, play.obs)
-
-
-def planned(_, play: rollout.Play, plan: jax.Array) -> jax.Array:
+def planned(play: rollout.Play, plan: jax.Array) -> jax.Array:
     """``_rollout``'s driver for fixed action sequences (``plans`` [2, episodes, horizon])."""
     return plan[jnp.minimum(play.t, plan.shape[0] - 1)]
 
@@ -271,8 +196,9 @@ def _evaluate_batch(layers, shift, scale, params, spawn, steps, horizon: int,
                     variant_reward=None, variants=None):
     """One compiled program per (batch shapes, horizon, variant reward): reused by every call,
     whichever pedestrian the params carry."""
-    return _rollout(greedy(shift, scale), layers, params, spawn, steps, horizon, variant_reward,
-                    variants)
+    rollout = lambda ls, p: _rollout(greedy(ls, shift, scale), p, spawn, steps,  # noqa: E731
+                                     horizon, variant_reward, variants)
+    return jax.vmap(rollout)(layers, params)
 
 
 @functools.partial(jax.jit, static_argnames=("variant_reward",))
@@ -280,10 +206,8 @@ def rollout_plans(plans, params: EnvParams, spawn, steps, variant_reward=None, v
     """Per-episode accumulators [2, episodes] of fixed action sequences ``plans`` [2, episodes,
     horizon] driven in ``params`` (one model's) on the draw tables ``spawn``, ``steps``
     (``episode_tables``): what the evaluation records of a greedy model, for any driver."""
-    one = jax.tree.map(lambda x: x[None], params)
-    acc = _rollout(planned, jnp.zeros(1), one, spawn, steps, plans.shape[-1], variant_reward,
-                   variants, plans)
-    return jax.tree.map(lambda x: x[0], acc)
+    return _rollout(planned, params, spawn, steps, plans.shape[-1], variant_reward, variants,
+                    plans)
 
 
 def _pad_rows(x, *, start: int, stop: int, size: int):
