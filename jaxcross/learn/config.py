@@ -162,8 +162,9 @@ class TrainConfig:
     paper_share: float = 0.2
     """Share of the training episodes walked by the paper's steady walk when the pedestrian is
     "mixture" (the other episodes: the participant-like walkers, equally likely). Training
-    only: the "mixture" every evaluation and selection runs on keeps its own share
-    (presets.MIXTURE_HEADING_SHARE, 0.2), so figures stay comparable across runs."""
+    only: the final evaluation's "mixture" keeps its own share (presets.MIXTURE_HEADING_SHARE,
+    0.2), so figures stay comparable across runs, and selection has its own
+    (``select_paper_share``)."""
     select_paper_share: float = 0.5
     """Share of the best-weights selection's held-out episodes walked by the paper's steady walk
     when the pedestrian is "mixture" (the rest: the participant-like walkers). Above the
