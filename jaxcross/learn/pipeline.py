@@ -63,22 +63,11 @@ def _params(specs: list[ModelSpec], cfg, pedestrian: str | None = None):
 
 def _paper_share(params, cfg, share: float):
     """``_params``' params with ``share`` of the mixture's episodes walked the paper's way (any
-    other pedestrian unchanged)."""
+    other pedestrian unchanged): the learners see ``cfg.paper_share``, best-weights selection
+    ``cfg.select_paper_share``, and the final evaluation the standard mixture."""
     if cfg.pedestrian != "mixture":
         return params
     return params.replace(heading_share=np.full_like(params.heading_share, share))
-
-
-def _for_training(params, cfg):
-    """``_params``' params as the learners see them: the mixture with the run's own share of
-    paper walks (``cfg.paper_share``); the final evaluation keeps the standard mixture."""
-    return _paper_share(params, cfg, cfg.paper_share)
-
-
-def _for_selection(params, cfg):
-    """``_params``' params as best-weights selection plays them: the mixture with
-    ``cfg.select_paper_share`` of paper walks."""
-    return _paper_share(params, cfg, cfg.select_paper_share)
 
 
 def _keys(seed: int, phase: int, specs: list[ModelSpec]) -> jax.Array:
@@ -153,10 +142,9 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     groups = sharding.pad_to_devices(cfg.finetune.groups, len(jax.devices()))
     specs = _padded(head_specs, groups)
     heads = len(specs) // groups
-    flat = _params(specs, cfg)
+    standard = _params(specs, cfg)
     params = jax.tree.map(lambda x: x.reshape(groups, heads, *x.shape[1:]),
-                          _for_training(flat, cfg))
-    flat = _for_selection(flat, cfg)
+                          _paper_share(standard, cfg, cfg.paper_share))
     start = relabel.heads_from_net(jax.tree.map(jax.numpy.asarray, base_online), heads)
     start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
     group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
@@ -164,7 +152,7 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     init = lambda *rows: relabel.init_groups(*rows[:2], ft_cfg, *rows[2:])  # noqa: E731
     models = sharding.build_sharded(init, (_keys(cfg.seed, 2, group_specs), params, start,
                                           drive), sharding.model_mesh())
-    return models, params, flat
+    return models, params, _paper_share(standard, cfg, cfg.select_paper_share)
 
 
 def drive_logits(specs: list[ModelSpec], real: int, fixed_share: float,
@@ -190,7 +178,8 @@ def _better_fixed(cfg, from_scratch, head):
         return head
     spec = ModelSpec("fixed", "fixed", (0, 0, 0))
     both = jax.tree.map(lambda a, b: np.stack([a, b]), from_scratch, head)
-    chosen = _selector(cfg, _for_selection(_params([spec, spec], cfg), cfg))(both)
+    chosen = _selector(cfg, _paper_share(_params([spec, spec], cfg), cfg,
+                                         cfg.select_paper_share))(both)
     rank = [(bool(chosen.safe[i]), float(chosen.score[i])) for i in (0, 1)]
     return head if rank[1] >= rank[0] else from_scratch
 
@@ -218,14 +207,14 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     # Phase 1: base shaped + fixed, from scratch.
     base_cfg = cfg.base_learner
     specs = _padded(base_specs)
-    selection = _params(specs, cfg)
-    params = _for_training(selection, cfg)
-    selection = _for_selection(selection, cfg)
+    standard = _params(specs, cfg)
+    params = _paper_share(standard, cfg, cfg.paper_share)
     models = sharding.build_sharded(lambda k, p: trainer.init_models(k, p, base_cfg),
                                    (_keys(cfg.seed, 1, specs), params), sharding.model_mesh())
     _, kept = runner.run_phase("base", models, params, base_cfg,
                                model_names=[s.name for s in base_specs],
-                               select=_selector(cfg, selection),
+                               select=_selector(cfg, _paper_share(standard, cfg,
+                                                                  cfg.select_paper_share)),
                                selections=cfg.base_selections or cfg.selections, **common)
     base_online = jax.tree.map(lambda x: np.asarray(x[0]), kept)
     fixed_online = jax.tree.map(lambda x: np.asarray(x[1]), kept)

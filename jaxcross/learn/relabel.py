@@ -102,6 +102,11 @@ class GroupState:
     stats: HeadStats
 
 
+def head_count(online: dict) -> int:
+    """How many heads a multi-head net has."""
+    return online["heads"]["bias"].shape[0]
+
+
 def relabel(terms, flags, direction, params: EnvParams) -> jax.Array:
     """The env's reward (``step_reward``, elementwise) of stored transitions of any leading
     shape S under ``params``: one variant gives float[S]; params stacked over H variants with
@@ -132,7 +137,7 @@ def heads_from_net(net: dict, heads: int) -> dict:
 def head_nets(online: dict) -> dict:
     """One flax-layout MLP per head: {"params": {"Dense_0": ..., "Dense_L": ...}} with a leading
     head axis on every leaf (the torso repeated)."""
-    heads = online["heads"]["bias"].shape[0]
+    heads = head_count(online)
     tile = lambda x: jnp.broadcast_to(x, (heads, *x.shape))  # noqa: E731
     dense = {k: jax.tree.map(tile, v) for k, v in online["torso"].items()}
     dense[f"Dense_{len(dense)}"] = {"kernel": jnp.moveaxis(online["heads"]["kernel"], 1, 0),
@@ -171,7 +176,7 @@ def init_group(key, params: EnvParams, cfg: LearnerConfig, online: dict,
     with an empty buffer; head h drives a share ∝ exp(``drive_logits[h]``) of the episodes."""
     k_env, k_head, k_run = jax.random.split(key, 3)
     n, e = cfg.buffer_size, cfg.envs_per_model
-    heads = online["heads"]["bias"].shape[0]
+    heads = head_count(online)
     buffer = LabelledBuffer(
         obs=jnp.zeros((n, OBS_SIZE), jnp.float32), action=jnp.zeros(n, jnp.int32),
         rewards=jnp.zeros((n, heads), jnp.float32),
@@ -231,7 +236,7 @@ def _sample(key, buffer: LabelledBuffer, iteration, cfg: LearnerConfig):
 
 def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupState:
     e, n = cfg.envs_per_model, cfg.buffer_size
-    heads = g.online["heads"]["bias"].shape[0]
+    heads = head_count(g.online)
     key, k_act, k_env, k_sample, k_head = jax.random.split(g.key, 5)
     env_params = jax.tree.map(lambda x: x[0], params)  # the dynamics do not depend on θ
 
@@ -332,6 +337,6 @@ def group_nets(groups: GroupState) -> dict:
 
 LEARNER = Learner(make_chunk, take_stats, group_nets)
 
-__all__ = ["LEARNER", "GroupState", "LabelledBuffer", "relabel", "heads_from_net", "head_nets",
-           "all_heads", "own_heads", "action_gap", "init_groups", "make_chunk", "take_stats",
-           "group_nets"]
+__all__ = ["LEARNER", "GroupState", "LabelledBuffer", "head_count", "relabel", "heads_from_net",
+           "head_nets", "all_heads", "own_heads", "action_gap", "init_groups", "make_chunk",
+           "take_stats", "group_nets"]
