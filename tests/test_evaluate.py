@@ -102,6 +102,29 @@ def test_snapshot_score_gates_safety_then_ranks_style():
     assert np.isfinite(snapshot_score(crashes)) and snapshot_score(crashes) < snapshot_score(risky)
 
 
+def test_the_variants_selection_gate_is_their_bar_and_the_linear_and_fixed_models_keep_1pc():
+    from jaxcross.learn.config import TrainConfig
+    from jaxcross.learn.pipeline import (
+        ModelSpec,
+        _params,
+        collision_gates,
+        snapshot_safe,
+        snapshot_score,
+    )
+
+    specs = [ModelSpec("fixed", "fixed", (0, 0, 0)), ModelSpec("1.0_1.0_1.0", "shaped", (0, 0, 0)),
+             ModelSpec("3.0_1.0_1.0", "shaped", (2, 0, 0)),
+             ModelSpec("1.0_0.33_1.0", "shaped", (0, -2, 0))]
+    gates = collision_gates(_params(specs, TrainConfig()), 0.02)
+    np.testing.assert_array_equal(gates, [0.01, 0.01, 0.02, 0.02])
+    brisk = {"collision_rate": 0.015, "timeout_rate": 0.0, "mean_return_no_collision": -50.0}
+    careful = {**brisk, "collision_rate": 0.005, "mean_return_no_collision": -90.0}
+    assert not snapshot_safe(brisk, gates[1]) and snapshot_safe(brisk, gates[2])
+    # under the variant's gate both are safe and style decides; under 1%, safety does
+    assert snapshot_score(brisk, gates[2]) > snapshot_score(careful, gates[2])
+    assert snapshot_score(brisk, gates[1]) < snapshot_score(careful, gates[1])
+
+
 # --------------------------------------------------------------------------- behaviour metrics
 
 
@@ -474,3 +497,24 @@ def test_variant_behaviour_and_suite_figures(tmp_path):
     suite = {"paper": metrics, "darts": {k: {**m, "unavoidable_collision_rate": 0.0}
                                          for k, m in metrics.items()}}
     assert mpimg.imread(plots.plot_pedestrian_suite(suite, tmp_path / "s.png")).std() > 0.02
+
+
+def test_selection_holds_each_model_to_its_own_gate(monkeypatch):
+    from jaxcross.learn import dqn, pipeline
+    from jaxcross.learn.config import TrainConfig
+
+    specs = [pipeline.ModelSpec("fixed", "fixed", (0, 0, 0)),
+             pipeline.ModelSpec("1.0_1.0_1.0", "shaped", (0, 0, 0)),
+             pipeline.ModelSpec("0.33_3.0_0.5", "shaped", (-2, 2, -1))]
+    brisk = {"goal_rate": 0.985, "collision_rate": 0.015, "timeout_rate": 0.0,
+             "mean_return_no_collision": -50.0}
+    monkeypatch.setattr(pipeline, "evaluate_layers",
+                        lambda layers, *a, **k: [dict(brisk) for _ in layers[0][0]])
+    nets = [dqn.init_network(jax.random.key(k), (8,)) for k in range(3)]
+    cfg = TrainConfig().replaced({"hidden": (8,)})
+    select = pipeline._selector(cfg, pipeline._params(specs, cfg))
+    chosen = select(jax.tree.map(lambda *x: np.stack(x), *nets))
+    assert chosen.safe.tolist() == [False, False, True]
+    strict = pipeline._selector(cfg.replaced({"variant_select_collisions": 0.01}),
+                                pipeline._params(specs, cfg))
+    assert not strict(jax.tree.map(lambda *x: np.stack(x), *nets)).safe.any()

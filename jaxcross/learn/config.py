@@ -214,6 +214,14 @@ class TrainConfig:
     select_episodes: int = 192
     """Held-out greedy episodes per direction used to keep each model's best weights during
     training (0 keeps the final weights)."""
+    variant_select_collisions: float = 0.02
+    """Best-weights selection's collision gate for the shaped variants other than
+    ``1.0_1.0_1.0``: their quality bar (2%), where the linear and the fixed-reward models keep
+    1%, their own bar. At 1% for every model (before stop 26), 33 of the 125 variants never had
+    a safe snapshot and kept phase 1's base, 20 of them among the 25 at a position exponent of
+    3: copies of the base that no rating could tell apart (at 2%, on the same training: 20).
+    Safety on the mixture is unchanged (all 125 within the 2% bar); against the paper's walker
+    alone, 81 variants meet it instead of 108 (README, stop 26)."""
     selections: int = 6
     """Best-weights selections per phase (phase 1: unless ``base_selections``), evenly spaced,
     the last at the end."""
@@ -355,6 +363,7 @@ RANGES = {
     "target_update_period": _AT_LEAST_1, "n_step": _AT_LEAST_1,
     "epsilon_end": _PROBABILITY, "reward_scale": _POSITIVE,
     "select_episodes": _AT_LEAST_0, "selections": _AT_LEAST_1,
+    "variant_select_collisions": _PROBABILITY,
     "base_selections": _AT_LEAST_0, "eval_episodes": _AT_LEAST_1,
     "suite_episodes": _AT_LEAST_0, "chunk_iterations": _AT_LEAST_1,
     "checkpoint_every_s": _AT_LEAST_0,
@@ -415,7 +424,7 @@ def load_config(path: Path) -> TrainConfig:
 
 ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random_starts": 0.0,
          "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0,
-         "paper_share": 0.2, "select_paper_share": 0.2}
+         "paper_share": 0.2, "select_paper_share": 0.2, "variant_select_collisions": 0.01}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 

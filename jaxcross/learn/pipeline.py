@@ -97,10 +97,24 @@ def _selector(cfg, params):
                                   episodes=cfg.select_episodes, seed=cfg.seed + 2,
                                   models_per_batch=len(layers[0][0]))
         logged = {k: np.array([m[k] for m in metrics], np.float64) for k in SELECTION_LOGGED}
-        return runner.Selection(np.array([snapshot_score(m) for m in metrics]),
-                                np.array([snapshot_safe(m) for m in metrics]), logged)
+        return runner.Selection(
+            np.array([snapshot_score(m, c) for m, c in zip(metrics, gates, strict=True)]),
+            np.array([snapshot_safe(m, c) for m, c in zip(metrics, gates, strict=True)]), logged)
 
+    gates = collision_gates(params, cfg.variant_select_collisions)
     return score
+
+
+def collision_gates(params, variants: float) -> np.ndarray:
+    """The selection's collision gate of each model of stacked ``params``: ``SAFE_COLLISIONS``
+    (1%) for the fixed-reward model and the linear shaped one (θ = 0), whose own bars are 1%,
+    and ``variants`` for every other shaped variant, whose quality bar is 2%. A gate below a
+    variant's bar rejects the snapshots of the variants whose rewards ask for the brisker
+    driving (at stop 25, 20 of the 25 at a position exponent of 3 kept phase 1's base: copies,
+    not variants)."""
+    shaped = np.asarray(params.shaped, bool)
+    linear = np.all(np.asarray(params.exponents) == 1.0, axis=-1)
+    return np.where(shaped & ~linear, variants, SAFE_COLLISIONS)
 
 
 SELECTION_LOGGED = ("goal_rate", "collision_rate", "timeout_rate", "mean_return_no_collision")
@@ -109,27 +123,28 @@ SAFE_COLLISIONS, SAFE_TIMEOUTS = 0.01, 0.02
 UNSAFE_PENALTY = 1e6
 
 
-def _excess(metrics: dict) -> float:
+def _excess(metrics: dict, collisions: float) -> float:
     """How far a snapshot's selection episodes are beyond the safety gates (0 within them)."""
-    return (max(0.0, metrics["collision_rate"] - SAFE_COLLISIONS)
+    return (max(0.0, metrics["collision_rate"] - collisions)
             + max(0.0, metrics["timeout_rate"] - SAFE_TIMEOUTS))
 
 
-def snapshot_safe(metrics: dict) -> bool:
-    """Within the selection's safety gates: collision rate ≤ 1%, time-outs ≤ 2%."""
-    return _excess(metrics) == 0.0
+def snapshot_safe(metrics: dict, collisions: float = SAFE_COLLISIONS) -> bool:
+    """Within the selection's safety gates: collision rate ≤ ``collisions`` (1% unless the
+    model's gate says otherwise, ``collision_gates``), time-outs ≤ 2%."""
+    return _excess(metrics, collisions) == 0.0
 
 
-def snapshot_score(metrics: dict) -> float:
-    """Safety as a gate, then style: a snapshot within the gates (collision rate ≤ 1%, time-outs
-    ≤ 2% on the held-out episodes) scores its own reward's mean return on its collision-free
-    episodes; beyond a gate it loses by 10⁶ per unit of excess, so the least unsafe snapshot
-    wins when none is safe. Scoring the plain mean return instead lets the collision penalty
-    (thousands per collision) swamp every difference of style: the snapshot that collides
-    least would win, and the variants would stay copies of the base."""
+def snapshot_score(metrics: dict, collisions: float = SAFE_COLLISIONS) -> float:
+    """Safety as a gate, then style: a snapshot within the gates (collision rate ≤
+    ``collisions``, time-outs ≤ 2% on the held-out episodes) scores its own reward's mean
+    return on its collision-free episodes; beyond a gate it loses by 10⁶ per unit of excess,
+    so the least unsafe snapshot wins when none is safe. Scoring the plain mean return instead
+    lets the collision penalty (thousands per collision) swamp every difference of style: the
+    snapshot that collides least would win, and the variants would stay copies of the base."""
     style = metrics["mean_return_no_collision"]
     style = -UNSAFE_PENALTY if not np.isfinite(style) else style
-    return float(style - UNSAFE_PENALTY * _excess(metrics))
+    return float(style - UNSAFE_PENALTY * _excess(metrics, collisions))
 
 
 FIXED_HEAD = "fixed#head"  # the fixed reward's phase-2 head, in metrics.jsonl
