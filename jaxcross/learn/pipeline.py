@@ -89,6 +89,7 @@ def _selector(cfg, params):
     switched off."""
     if cfg.select_episodes <= 0:
         return None
+    gates = collision_gates(params, cfg.variant_select_collisions)
 
     def score(online) -> runner.Selection:
         layers = stacked_layers(to_zoo_layers(sharding.gather(online)))
@@ -101,7 +102,6 @@ def _selector(cfg, params):
             np.array([snapshot_score(m, c) for m, c in zip(metrics, gates, strict=True)]),
             np.array([snapshot_safe(m, c) for m, c in zip(metrics, gates, strict=True)]), logged)
 
-    gates = collision_gates(params, cfg.variant_select_collisions)
     return score
 
 
@@ -110,8 +110,8 @@ def collision_gates(params, variants: float) -> np.ndarray:
     (1%) for the fixed-reward model and the linear shaped one (θ = 0), whose own bars are 1%,
     and ``variants`` for every other shaped variant, whose quality bar is 2%. A gate below a
     variant's bar rejects the snapshots of the variants whose rewards ask for the brisker
-    driving (at stop 25, 20 of the 25 at a position exponent of 3 kept phase 1's base: copies,
-    not variants)."""
+    driving (with 1% for all, 20 of the 25 variants at a position exponent of 3 kept phase 1's
+    base in ``runs/d18``: copies, not variants)."""
     shaped = np.asarray(params.shaped, bool)
     linear = np.all(np.asarray(params.exponents) == 1.0, axis=-1)
     return np.where(shaped & ~linear, variants, SAFE_COLLISIONS)
