@@ -96,7 +96,7 @@ def _selector(cfg, params):
         metrics = evaluate_layers(layers, jax.numpy.asarray(dqn.INPUT_SHIFT),
                                   jax.numpy.asarray(dqn.INPUT_SCALE), params,
                                   episodes=cfg.select_episodes, seed=cfg.seed + 2,
-                                  models_per_batch=len(layers[0][0]))
+                                  models_per_batch=min(len(layers[0][0]), SELECTION_BATCH))
         logged = {k: np.array([m[k] for m in metrics], np.float64) for k in SELECTION_LOGGED}
         return runner.Selection(
             np.array([snapshot_score(m, c) for m, c in zip(metrics, gates, strict=True)]),
@@ -119,6 +119,11 @@ def collision_gates(params, variants: float) -> np.ndarray:
 
 SELECTION_LOGGED = ("goal_rate", "collision_rate", "timeout_rate", "mean_return_no_collision")
 """The selection episodes' metrics that ``selections.jsonl`` records beside each score."""
+SELECTION_BATCH = 32
+"""Models a selection plays at once. A batch runs as long as its longest episode (a time-out,
+581 steps, against a mean of about 200), so four batches of 32 of phase 2's 126 heads end
+sooner than one of all: 7.3 s a selection against 8.6 s (``runs/d22``'s heads on its
+selection episodes, every model's metrics the same both ways)."""
 SAFE_COLLISIONS, SAFE_TIMEOUTS = 0.01, 0.02
 UNSAFE_PENALTY = 1e6
 
