@@ -98,9 +98,10 @@ def _selector(cfg, params):
                                   episodes=cfg.select_episodes, seed=cfg.seed + 2,
                                   models_per_batch=min(len(layers[0][0]), SELECTION_BATCH))
         logged = {k: np.array([m[k] for m in metrics], np.float64) for k in SELECTION_LOGGED}
-        return runner.Selection(
-            np.array([snapshot_score(m, c) for m, c in zip(metrics, gates, strict=True)]),
-            np.array([snapshot_safe(m, c) for m, c in zip(metrics, gates, strict=True)]), logged)
+        judged = [(snapshot_score(m, c), snapshot_safe(m, c))
+                  for m, c in zip(metrics, gates, strict=True)]
+        scores, safe = (np.array(column) for column in zip(*judged, strict=True))
+        return runner.Selection(scores, safe, logged)
 
     return score
 
