@@ -70,12 +70,6 @@ class LearnerConfig:
     reward_floor: float = -4_000.0
     """−∞ (the reference collision) is replaced by this, before scaling."""
     n_step: int = 1
-    failure_share: float = 0.0
-    """Share of every batch drawn from the steps before recent collisions (``replay``)."""
-    failure_window: int = 32
-    """Steps kept before each collision, the collision included."""
-    failure_segments: int = 512
-    """Collisions kept (the oldest overwritten first)."""
     action_gap: float = 0.0
     """Advantage learning's α (phase 2's multi-head learner only; 0 = plain DQN)."""
     iterations: int = 10_000
@@ -211,12 +205,6 @@ class TrainConfig:
     """Gradient updates between target-network updates."""
     n_step: int = 5
     """n-step returns for the TD target (1 = plain one-step DQN)."""
-    failure_share: float = 0.0
-    """Failure replay (both phases): this share of every batch is drawn from the last
-    ``failure_window`` steps before each of the model's 512 most recent collisions, kept after
-    the replay ring has overwritten them (``jaxcross.learn.replay``); 0 = uniform batches."""
-    failure_window: int = 32
-    """Steps kept before each collision for failure replay, the collision included."""
     softmax_exploration: bool = False
     """The original's exploration: ε-uniform, else sample softmax(Q) over valid actions."""
     epsilon_end: float = 0.005
@@ -282,9 +270,7 @@ class TrainConfig:
             max_grad_norm=self.max_grad_norm, double_dqn=self.double_dqn, tau=self.tau,
             target_update_period=self.target_update_period,
             softmax_exploration=self.softmax_exploration, reward_scale=self.reward_scale,
-            n_step=self.n_step, failure_share=self.failure_share,
-            failure_window=self.failure_window, epsilon_end=self.epsilon_end,
-            iterations=phase.iterations,
+            n_step=self.n_step, epsilon_end=self.epsilon_end, iterations=phase.iterations,
             chunk_iterations=min(self.chunk_iterations, phase.iterations),
             envs_per_model=phase.envs, batch_size=phase.batch,
             updates_per_iteration=phase.updates, lr=phase.lr, lr_end=phase.lr_end,
@@ -375,7 +361,6 @@ RANGES = {
     "finetune.action_gap": (lambda v: 0 <= v < 1, "in [0, 1)"),
     "buffer_size": _AT_LEAST_1, "gamma": _RATE, "max_grad_norm": _POSITIVE, "tau": _RATE,
     "target_update_period": _AT_LEAST_1, "n_step": _AT_LEAST_1,
-    "failure_share": (lambda v: 0 <= v < 1, "in [0, 1)"), "failure_window": _AT_LEAST_1,
     "epsilon_end": _PROBABILITY, "reward_scale": _POSITIVE,
     "select_episodes": _AT_LEAST_0, "selections": _AT_LEAST_1,
     "variant_select_collisions": _PROBABILITY,
@@ -414,9 +399,6 @@ def _check_ranges(cfg: TrainConfig) -> None:
     rows = cfg.buffer_size // max(cfg.base.envs, cfg.finetune.envs)
     if cfg.n_step > rows:
         raise ValueError(f"n_step must be at most buffer_size / envs = {rows}, got {cfg.n_step}")
-    if cfg.failure_share and cfg.failure_window > rows:
-        raise ValueError(f"failure_window must be at most buffer_size / envs = {rows}, got "
-                         f"{cfg.failure_window}")
     from jaxcross.core.presets import THETAS
 
     heads = len(THETAS) ** 3 * cfg.seeds_per_variant + 1
@@ -442,8 +424,7 @@ def load_config(path: Path) -> TrainConfig:
 
 ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random_starts": 0.0,
          "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0,
-         "paper_share": 0.2, "select_paper_share": 0.2, "variant_select_collisions": 0.01,
-         "failure_share": 0.0, "failure_window": 32}
+         "paper_share": 0.2, "select_paper_share": 0.2, "variant_select_collisions": 0.01}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 

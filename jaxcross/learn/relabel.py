@@ -40,16 +40,6 @@ from jaxcross.core.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
 from jaxcross.core.reward import RewardTerms, step_reward
 from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
 from jaxcross.learn import dqn
-from jaxcross.learn.replay import (
-    Failures,
-    failure_rows,
-    failure_rows_per_batch,
-    flat_steps,
-    init_failures,
-    nstep_rows,
-    record,
-    splice,
-)
 from jaxcross.learn.sharding import gather
 from jaxcross.learn.starts import random_starts
 from jaxcross.learn.trainer import (
@@ -61,6 +51,7 @@ from jaxcross.learn.trainer import (
     learning_reward,
     make_optimizer,
     moving_average,
+    nstep_rows,
 )
 
 
@@ -99,7 +90,6 @@ class GroupState:
     average: dict  # what is scored, kept and exported (``trainer.moving_average``)
     opt_state: optax.OptState
     buffer: LabelledBuffer
-    failures: Failures  # the steps before recent collisions (``replay``; empty when off)
     env_state: EnvState
     obs: Observation
     head: jax.Array  # int32[E] the head driving each env's episode
@@ -198,7 +188,7 @@ def init_group(key, params: EnvParams, cfg: LearnerConfig, online: dict,
     return GroupState(
         online=online, target=online, average=online,
         opt_state=make_optimizer(cfg).init(online),
-        buffer=buffer, failures=init_failures(buffer, cfg), env_state=env_state, obs=obs,
+        buffer=buffer, env_state=env_state, obs=obs,
         head=jax.random.categorical(k_head, drive_logits, shape=(e,)), drive_logits=drive_logits,
         episode_return=jnp.zeros(e, jnp.float32), hold_action=jnp.zeros(e, jnp.int32),
         hold_left=jnp.zeros(e, jnp.int32), key=k_run, iteration=jnp.zeros((), jnp.int32),
@@ -232,19 +222,9 @@ def action_gap(q: jax.Array, action: jax.Array, features: jax.Array) -> jax.Arra
     return best - jnp.take_along_axis(q, action[:, None, None], axis=-1)[..., 0]
 
 
-def _sample(key, buffer: LabelledBuffer, iteration, cfg: LearnerConfig, failures: Failures):
-    """A uniform batch of n-step transitions with every head's discounted n-step return, its
-    first ``failure_rows_per_batch`` drawn from ``failures``' segments once there are any."""
-    size = failure_rows_per_batch(cfg)
-    if not size:
-        return _gather(buffer, nstep_rows(key, buffer.done, iteration, cfg), cfg)
-    k_uniform, k_failure = jax.random.split(key)
-    batch = _gather(buffer, nstep_rows(k_uniform, buffer.done, iteration, cfg), cfg)
-    rows = failure_rows(k_failure, failures, size, cfg)
-    return splice(batch, _gather(flat_steps(failures), rows, cfg), failures)
-
-
-def _gather(buffer: LabelledBuffer, rows, cfg: LearnerConfig):
+def _sample(key, buffer: LabelledBuffer, iteration, cfg: LearnerConfig):
+    """A uniform batch of n-step transitions with every head's discounted n-step return."""
+    rows = nstep_rows(key, buffer.done, iteration, cfg)
     weight = rows.alive * rows.discounts  # [n, B]
     # One gathered row of rewards [B, H] per step, summed as it goes: a sum over the stacked
     # [n, B, H] gather took XLA's CPU backend 2.2 of a group's 10.5 ms per iteration.
@@ -283,8 +263,6 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
         next_obs=write(g.buffer.next_obs, info["final_obs"].features),
         terminated=write(g.buffer.terminated, terminated), done=write(g.buffer.done, done))
 
-    failures = record(g.failures, buffer, g.iteration, terminated & info["collision"],
-                      g.env_state.time + 1, cfg)
     reward = every[g.head, jnp.arange(e)]  # each env under its own head
     ep_return = g.episode_return + jnp.nan_to_num(reward, neginf=cfg.reward_floor)
     per_head = lambda x: jnp.zeros(heads, jnp.float32).at[g.head].add(  # noqa: E731
@@ -296,15 +274,15 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
 
     start = Learning(g.online, g.target, g.opt_state, s.updates, s.loss, s.q)
     done_learning = learn(
-        k_sample, start, lambda k: _sample(k, buffer, g.iteration, cfg, failures),
+        k_sample, start, lambda k: _sample(k, buffer, g.iteration, cfg),
         lambda online, target, batch, rewards: _loss(online, target, batch, rewards, cfg),
         iteration=g.iteration, learning=(g.iteration + 1) * e >= cfg.learning_starts, cfg=cfg)
     new_head = jnp.where(done, jax.random.categorical(k_head, g.drive_logits, shape=(e,)), g.head)
     return g.replace(
         online=done_learning.online, target=done_learning.target,
         average=moving_average(g.average, done_learning.online, cfg),
-        opt_state=done_learning.opt_state, buffer=buffer, failures=failures,
-        env_state=env_state, obs=obs, head=new_head, episode_return=jnp.where(done, 0.0, ep_return),
+        opt_state=done_learning.opt_state, buffer=buffer, env_state=env_state,
+        obs=obs, head=new_head, episode_return=jnp.where(done, 0.0, ep_return),
         hold_action=hold_action, hold_left=jnp.where(done, 0, hold_left), key=key,
         iteration=g.iteration + 1,
         stats=stats.replace(loss=done_learning.loss_sum, q=done_learning.q_sum,

@@ -24,17 +24,6 @@ from jaxcross.core.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
 from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
 from jaxcross.learn import dqn
 from jaxcross.learn.config import LearnerConfig
-from jaxcross.learn.replay import (
-    Failures,
-    NStepRows,
-    failure_rows,
-    failure_rows_per_batch,
-    flat_steps,
-    init_failures,
-    nstep_rows,
-    record,
-    splice,
-)
 from jaxcross.learn.sharding import gather
 from jaxcross.learn.starts import random_starts
 
@@ -72,7 +61,6 @@ class ModelState:
     average: dict  # what is scored, kept and exported (``moving_average``)
     opt_state: optax.OptState
     buffer: Buffer
-    failures: Failures  # the steps before recent collisions (``replay``; empty when off)
     env_state: EnvState
     obs: Observation
     episode_return: jax.Array  # float[E] return so far of each env's current episode
@@ -116,7 +104,6 @@ def init_model(key: jax.Array, params: EnvParams, cfg: LearnerConfig, online=Non
         average=online,
         opt_state=make_optimizer(cfg).init(online),
         buffer=buffer,
-        failures=init_failures(buffer, cfg),
         env_state=env_state,
         obs=obs,
         episode_return=jnp.zeros(cfg.envs_per_model, jnp.float32),
@@ -241,8 +228,6 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     )
 
     done = terminated | truncated
-    failures = record(model.failures, buffer, model.iteration, terminated & info["collision"],
-                      model.env_state.time + 1, cfg)
     ep_return = model.episode_return + jnp.nan_to_num(reward, neginf=cfg.reward_floor)
     stats = model.stats.replace(
         episodes=model.stats.episodes + done.sum(),
@@ -255,7 +240,7 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     start = Learning(model.online, model.target, model.opt_state, model.stats.updates,
                      model.stats.loss, model.stats.q)
     done_learning = learn(
-        k_sample, start, lambda k: (sample_batch(k, buffer, model.iteration, cfg, failures),),
+        k_sample, start, lambda k: (sample_batch(k, buffer, model.iteration, cfg),),
         lambda online, target, batch: dqn.dqn_loss(online, target, apply, batch, cfg.gamma,
                                                    cfg.double_dqn),
         iteration=model.iteration, learning=(model.iteration + 1) * e >= cfg.learning_starts,
@@ -263,8 +248,8 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     return ModelState(
         online=done_learning.online, target=done_learning.target,
         average=moving_average(model.average, done_learning.online, cfg),
-        opt_state=done_learning.opt_state, buffer=buffer, failures=failures,
-        env_state=env_state, obs=obs, episode_return=jnp.where(done, 0.0, ep_return),
+        opt_state=done_learning.opt_state, buffer=buffer, env_state=env_state,
+        obs=obs, episode_return=jnp.where(done, 0.0, ep_return),
         hold_action=hold_action, hold_left=jnp.where(done, 0, hold_left), key=key,
         iteration=model.iteration + 1,
         stats=stats.replace(loss=done_learning.loss_sum, q=done_learning.q_sum,
@@ -272,20 +257,48 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     )
 
 
-def sample_batch(key: jax.Array, buffer: Buffer, iteration, cfg: LearnerConfig,
-                 failures: Failures | None = None) -> dqn.Batch:
-    """A uniform batch of n-step transitions (``nstep_rows``), its first
-    ``failure_rows_per_batch`` drawn from ``failures``' segments once there are any."""
-    size = failure_rows_per_batch(cfg)
-    if failures is None or not size:
-        return _gather(buffer, nstep_rows(key, buffer.done, iteration, cfg))
-    k_uniform, k_failure = jax.random.split(key)
-    batch = _gather(buffer, nstep_rows(k_uniform, buffer.done, iteration, cfg))
-    rows = failure_rows(k_failure, failures, size, cfg)
-    return splice(batch, _gather(flat_steps(failures), rows), failures)
+class NStepRows(NamedTuple):
+    """Where a batch of n-step transitions lies in a ring buffer."""
+
+    first: jax.Array  # int32[B] the transition whose (obs, action) is learned
+    index: jax.Array  # int32[n, B] its k-th step (repeating the last live one after an end)
+    alive: jax.Array  # bool[n, B] whether step k is still inside the episode
+    discounts: jax.Array  # float32[n, B] γ^k for each step
+    last: jax.Array  # int32[B] the last live step: its next_obs is bootstrapped from
+    discount: jax.Array  # float32[B] γ^(live steps): the bootstrap's discount
 
 
-def _gather(buffer: Buffer, rows: NStepRows) -> dqn.Batch:
+def nstep_rows(key: jax.Array, done: jax.Array, iteration, cfg: LearnerConfig) -> NStepRows:
+    """Uniform n-step rows. The ring holds rows of ``envs_per_model`` transitions, one row per
+    iteration, so env j's consecutive steps are consecutive rows; an n-step return stops at the
+    first ``done`` step."""
+    e, rows = cfg.envs_per_model, cfg.buffer_size // cfg.envs_per_model
+    written = jnp.minimum(iteration + 1, rows)
+    oldest = jnp.where(iteration + 1 > rows, (iteration + 1) % rows, 0)
+    k_row, k_env = jax.random.split(key)
+    starts = jax.random.randint(k_row, (cfg.batch_size,), 0,
+                                jnp.maximum(written - cfg.n_step + 1, 1))
+    env = jax.random.randint(k_env, (cfg.batch_size,), 0, e)
+    first = ((oldest + starts) % rows) * e + env
+    alive = jnp.ones(cfg.batch_size, bool)
+    discount = jnp.ones(cfg.batch_size, jnp.float32)
+    last = first
+    index, alives, discounts = [], [], []
+    for k in range(cfg.n_step):
+        idx = ((oldest + starts + k) % rows) * e + env
+        index.append(idx)
+        alives.append(alive)
+        discounts.append(discount)
+        discount = jnp.where(alive, discount * cfg.gamma, discount)
+        last = jnp.where(alive, idx, last)
+        alive = alive & ~done[idx]
+    return NStepRows(first, jnp.stack(index), jnp.stack(alives), jnp.stack(discounts), last,
+                     discount)
+
+
+def sample_batch(key: jax.Array, buffer: Buffer, iteration, cfg: LearnerConfig) -> dqn.Batch:
+    """A uniform batch of n-step transitions (``nstep_rows``)."""
+    rows = nstep_rows(key, buffer.done, iteration, cfg)
     reward = jnp.sum(jnp.where(rows.alive, rows.discounts * buffer.reward[rows.index], 0.0), 0)
     return dqn.Batch(buffer.obs[rows.first], buffer.action[rows.first], reward,
                      buffer.next_obs[rows.last], buffer.terminated[rows.last], rows.discount)
