@@ -332,3 +332,46 @@ def test_the_finite_collision_penalties_are_learned_unclipped():
         assert learned[0] / learned[1] >= 2_900  # a collision outweighs 2,900 steps' cost
     inf = trainer.learning_reward(jnp.array(-jnp.inf), reference_params(reward="fixed"), cfg)
     assert np.isfinite(inf) and inf < 0
+
+
+def test_each_model_averages_its_weights_over_its_own_time_constant():
+    """The shaped model's average moves 1/average_iterations of the way to the online weights
+    per iteration, the fixed-reward model's 1/fixed_average_iterations; a time constant of 0
+    is the online weights themselves, and None gives the fixed model the shaped one's."""
+    average, online = {"w": jnp.zeros((2, 3))}, {"w": jnp.ones((2, 3))}
+    fixed = jnp.array([False, True])
+
+    def step(cfg):
+        out = jax.vmap(lambda a, o, f: trainer.moving_average(a, o, cfg, fixed=f))(
+            average, online, fixed)
+        return np.asarray(out["w"][:, 0])
+
+    np.testing.assert_allclose(step(trainer.LearnerConfig(average_iterations=4,
+                                                          fixed_average_iterations=10)),
+                               [0.25, 0.1], rtol=1e-6)
+    np.testing.assert_allclose(step(trainer.LearnerConfig(average_iterations=4)), [0.25, 0.25],
+                               rtol=1e-6)
+    np.testing.assert_array_equal(step(trainer.LearnerConfig(average_iterations=0,
+                                                             fixed_average_iterations=10)),
+                                  np.array([1.0, 0.1], np.float32))
+
+
+def test_phase_1_gives_the_fixed_model_its_own_averaging_and_old_runs_keep_the_bases(tmp_path):
+    import dataclasses
+
+    from jaxcross.learn.config import TrainConfig, load_config
+
+    cfg = TrainConfig()
+    assert cfg.base_learner.fixed_average_iterations == cfg.fixed_average_iterations == 15_000
+    assert cfg.base_learner.average_iterations == cfg.base.average_iterations == 5_000
+    same = TrainConfig().replaced({"fixed_average_iterations": 0})
+    assert same.base_learner.fixed_average_iterations == 5_000
+    # Phase 2's heads share one average per group: no fixed-model constant there.
+    assert cfg.finetune_learner.fixed_average_iterations is None
+    # A run saved before the setting existed averaged both models alike, and still does.
+    saved = dataclasses.asdict(cfg)
+    del saved["fixed_average_iterations"]
+    (tmp_path / "config.json").write_text(json.dumps(saved))
+    old = load_config(tmp_path / "config.json")
+    assert old.fixed_average_iterations == 0
+    assert old.base_learner.fixed_average_iterations == old.base.average_iterations

@@ -66,6 +66,9 @@ class LearnerConfig:
     max_hold: int = 1
     random_starts: float = 0.0
     average_iterations: int = 0
+    fixed_average_iterations: int | None = None
+    """The fixed-reward models' own averaging time constant (phase 1's per-model learner only;
+    None = ``average_iterations``)."""
     reward_scale: float = 0.01
     reward_floor: float = -4_000.0
     """−∞ (the reference collision) is replaced by this, before scaling."""
@@ -186,6 +189,12 @@ class TrainConfig:
                                     average_iterations=5_000)
     """Phase 1: the base shaped model and the fixed model, from scratch (ε decays from 1.0
     over its first 20%)."""
+    fixed_average_iterations: int = 15_000
+    """Phase 1: the fixed-reward model's own weight-averaging time constant, in iterations (0 =
+    the base's, ``base.average_iterations``). Longer than the base's: in phase-1 runs of six
+    seeds, the fixed model averaged over 15,000 iterations collided with fewer of the paper
+    walker's crossings than over 5,000, where the base did not gain on every walker (README,
+    stop 27)."""
     finetune: FinetuneConfig = FinetuneConfig(iterations=40_000, envs=64, batch=256, updates=1,
                                               lr=2e-4, lr_end=2e-5, max_hold=100,
                                               random_starts=0.3, average_iterations=5_000)
@@ -255,7 +264,9 @@ class TrainConfig:
     @property
     def base_learner(self) -> LearnerConfig:
         """Phase 1's learner: the base shaped model and the fixed model, from scratch."""
-        return self._learner(self.base, epsilon_start=1.0, learning_starts=4 * self.base.batch)
+        return self._learner(self.base, epsilon_start=1.0, learning_starts=4 * self.base.batch,
+                             fixed_average_iterations=(self.fixed_average_iterations
+                                                       or self.base.average_iterations))
 
     @property
     def finetune_learner(self) -> LearnerConfig:
@@ -334,7 +345,7 @@ def named(path: str) -> str:
 
 _FLAGS = {"base.lr": "--lr", "base.lr_end": "--lr-end"}
 QUICK = {"base.iterations": 3_000, "finetune.iterations": 1_000, "finetune.envs": 16,
-         "finetune.warmup": 100, "base.average_iterations": 300,
+         "finetune.warmup": 100, "base.average_iterations": 300, "fixed_average_iterations": 300,
          "finetune.average_iterations": 100, "buffer_size": 8_192, "eval_episodes": 50,
          "suite_episodes": 10, "chunk_iterations": 250, "select_episodes": 8, "selections": 2,
          "base_selections": 0}
@@ -364,7 +375,8 @@ RANGES = {
     "epsilon_end": _PROBABILITY, "reward_scale": _POSITIVE,
     "select_episodes": _AT_LEAST_0, "selections": _AT_LEAST_1,
     "variant_select_collisions": _PROBABILITY,
-    "base_selections": _AT_LEAST_0, "eval_episodes": _AT_LEAST_1,
+    "base_selections": _AT_LEAST_0, "fixed_average_iterations": _AT_LEAST_0,
+    "eval_episodes": _AT_LEAST_1,
     "suite_episodes": _AT_LEAST_0, "chunk_iterations": _AT_LEAST_1,
     "checkpoint_every_s": _AT_LEAST_0,
 }
@@ -424,7 +436,8 @@ def load_config(path: Path) -> TrainConfig:
 
 ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random_starts": 0.0,
          "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0,
-         "paper_share": 0.2, "select_paper_share": 0.2, "variant_select_collisions": 0.01}
+         "paper_share": 0.2, "select_paper_share": 0.2, "variant_select_collisions": 0.01,
+         "fixed_average_iterations": 0}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 

@@ -115,17 +115,23 @@ def init_model(key: jax.Array, params: EnvParams, cfg: LearnerConfig, online=Non
     )
 
 
-def moving_average(average: dict, online: dict, cfg: LearnerConfig) -> dict:
+def moving_average(average: dict, online: dict, cfg: LearnerConfig, fixed=False) -> dict:
     """The weights a model is judged by: an exponential moving average of its online weights
-    with a time constant of ``cfg.average_iterations`` iterations (the online weights
-    themselves at 0 or 1). DQN's greedy policy wanders from update to update (a snapshot's
-    collision and time-out rates jump between 0% and 10% a few thousand iterations apart), and
-    averaging the weights over a window smooths that out (Nikishin et al., 2018, "Improving
-    Stability in Deep Reinforcement Learning with Weight Averaging")."""
-    if cfg.average_iterations <= 1:
+    with a time constant of ``cfg.average_iterations`` iterations, ``cfg.fixed_average_iterations``
+    for a fixed-reward model (``fixed``, a traced bool in the vmapped trainer); the online
+    weights themselves at 0 or 1. DQN's greedy policy wanders from update to update (a
+    snapshot's collision and time-out rates jump between 0% and 10% a few thousand iterations
+    apart), and averaging the weights over a window smooths that out (Nikishin et al., 2018,
+    "Improving Stability in Deep Reinforcement Learning with Weight Averaging")."""
+    shaped_iterations = cfg.average_iterations
+    fixed_iterations = (shaped_iterations if cfg.fixed_average_iterations is None
+                        else cfg.fixed_average_iterations)
+    if max(shaped_iterations, fixed_iterations) <= 1:
         return online
-    rate = 1.0 / cfg.average_iterations
-    return jax.tree.map(lambda a, o: a + rate * (o - a), average, online)
+    rate = lambda n: 1.0 / max(n, 1)  # noqa: E731
+    step = jnp.where(fixed, rate(fixed_iterations), rate(shaped_iterations))
+    plain = jnp.where(fixed, fixed_iterations <= 1, shaped_iterations <= 1)
+    return jax.tree.map(lambda a, o: jnp.where(plain, o, a + step * (o - a)), average, online)
 
 
 def epsilon_at(cfg: LearnerConfig, iteration) -> jax.Array:
@@ -247,7 +253,7 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
         cfg=cfg)
     return ModelState(
         online=done_learning.online, target=done_learning.target,
-        average=moving_average(model.average, done_learning.online, cfg),
+        average=moving_average(model.average, done_learning.online, cfg, fixed=~params.shaped),
         opt_state=done_learning.opt_state, buffer=buffer, env_state=env_state,
         obs=obs, episode_return=jnp.where(done, 0.0, ep_return),
         hold_action=hold_action, hold_left=jnp.where(done, 0, hold_left), key=key,
