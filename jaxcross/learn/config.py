@@ -191,10 +191,10 @@ class TrainConfig:
     over its first 20%)."""
     fixed_average_iterations: int = 15_000
     """Phase 1: the fixed-reward model's own weight-averaging time constant, in iterations (0 =
-    the base's, ``base.average_iterations``). Longer than the base's: in phase-1 runs of six
-    seeds, the fixed model averaged over 15,000 iterations collided with fewer of the paper
-    walker's crossings than over 5,000, where the base did not gain on every walker (README,
-    stop 27)."""
+    the base's, ``base.average_iterations``). Longer than the base's: over six phase-1 seeds,
+    the fixed model's worst collision rate across the paper, sidesteps, pauses and mixture
+    walkers fell from a mean of 1.82% to 1.13%, where a whole run with the base at 15,000 too
+    left fewer variants safe with sidestepping walkers (README, stop 27)."""
     finetune: FinetuneConfig = FinetuneConfig(iterations=40_000, envs=64, batch=256, updates=1,
                                               lr=2e-4, lr_end=2e-5, max_hold=100,
                                               random_starts=0.3, average_iterations=5_000)
