@@ -5,6 +5,7 @@ compiled once (``make_chunk`` is memoised here for the module)."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import os
@@ -22,6 +23,7 @@ from jaxcross import zoo
 from jaxcross.core.presets import make_params, reference_params
 from jaxcross.core.types import OBS_SIZE, stack_params
 from jaxcross.learn import dqn, pipeline, runner, trainer
+from jaxcross.learn.config import TrainConfig, load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 CFG = trainer.LearnerConfig(hidden=(32,), envs_per_model=8, buffer_size=2048, batch_size=32,
@@ -120,8 +122,6 @@ def test_variants_really_differ_inside_the_vmapped_run(straight):
 
 
 def test_pipeline_gives_every_model_its_own_key():
-    from jaxcross.learn.config import TrainConfig
-
     base, variants = pipeline.phase_models(TrainConfig(seeds_per_variant=2))
     for phase, specs in ((1, base), (2, variants)):
         data = np.asarray(jax.random.key_data(pipeline._keys(0, phase, specs)))
@@ -357,10 +357,6 @@ def test_each_model_averages_its_weights_over_its_own_time_constant():
 
 
 def test_phase_1_gives_the_fixed_model_its_own_averaging_and_old_runs_keep_the_bases(tmp_path):
-    import dataclasses
-
-    from jaxcross.learn.config import TrainConfig, load_config
-
     cfg = TrainConfig()
     assert cfg.base_learner.fixed_average_iterations == cfg.fixed_average_iterations == 15_000
     assert cfg.base_learner.average_iterations == cfg.base.average_iterations == 5_000

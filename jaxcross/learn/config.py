@@ -67,7 +67,7 @@ class LearnerConfig:
     random_starts: float = 0.0
     average_iterations: int = 0
     fixed_average_iterations: int | None = None
-    """The fixed-reward models' own averaging time constant (phase 1's per-model learner only;
+    """The fixed-reward model's own averaging time constant (phase 1's per-model learner only;
     None = ``average_iterations``)."""
     reward_scale: float = 0.01
     reward_floor: float = -4_000.0

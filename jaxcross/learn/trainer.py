@@ -128,8 +128,7 @@ def moving_average(average: dict, online: dict, cfg: LearnerConfig, fixed=False)
                         else cfg.fixed_average_iterations)
     if max(shaped_iterations, fixed_iterations) <= 1:
         return online
-    rate = lambda n: 1.0 / max(n, 1)  # noqa: E731
-    step = jnp.where(fixed, rate(fixed_iterations), rate(shaped_iterations))
+    step = jnp.where(fixed, 1.0 / max(fixed_iterations, 1), 1.0 / max(shaped_iterations, 1))
     plain = jnp.where(fixed, fixed_iterations <= 1, shaped_iterations <= 1)
     return jax.tree.map(lambda a, o: jnp.where(plain, o, a + step * (o - a)), average, online)
 
