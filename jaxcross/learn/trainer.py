@@ -123,14 +123,20 @@ def moving_average(average: dict, online: dict, cfg: LearnerConfig, fixed=False)
     snapshot's collision and time-out rates jump between 0% and 10% a few thousand iterations
     apart), and averaging the weights over a window smooths that out (Nikishin et al., 2018,
     "Improving Stability in Deep Reinforcement Learning with Weight Averaging")."""
-    shaped_iterations = cfg.average_iterations
-    fixed_iterations = (shaped_iterations if cfg.fixed_average_iterations is None
-                        else cfg.fixed_average_iterations)
-    if max(shaped_iterations, fixed_iterations) <= 1:
+    shaped_n = cfg.average_iterations
+    fixed_n = shaped_n if cfg.fixed_average_iterations is None else cfg.fixed_average_iterations
+    if shaped_n <= 1 and fixed_n <= 1:
         return online
-    step = jnp.where(fixed, 1.0 / max(fixed_iterations, 1), 1.0 / max(shaped_iterations, 1))
-    plain = jnp.where(fixed, fixed_iterations <= 1, shaped_iterations <= 1)
-    return jax.tree.map(lambda a, o: jnp.where(plain, o, a + step * (o - a)), average, online)
+    # Both constants are static: one shared rate needs no per-model select (phase 2, and
+    # phase 1 when both models average alike), and a select for the online weights only
+    # where one of the two constants asks for them.
+    step = (1.0 / shaped_n if fixed_n == shaped_n
+            else jnp.where(fixed, 1.0 / max(fixed_n, 1), 1.0 / max(shaped_n, 1)))
+    averaged = jax.tree.map(lambda a, o: a + step * (o - a), average, online)
+    if shaped_n > 1 and fixed_n > 1:
+        return averaged
+    plain = jnp.asarray(fixed) if fixed_n <= 1 else ~jnp.asarray(fixed)
+    return jax.tree.map(lambda a, o: jnp.where(plain, o, a), averaged, online)
 
 
 def epsilon_at(cfg: LearnerConfig, iteration) -> jax.Array:
