@@ -518,3 +518,92 @@ def test_selection_holds_each_model_to_its_own_gate(monkeypatch):
     strict = pipeline._selector(cfg.replaced({"variant_select_collisions": 0.01}),
                                 pipeline._params(specs, cfg))
     assert not strict(jax.tree.map(lambda *x: np.stack(x), *nets)).safe.any()
+
+
+def _walker_metrics(collisions: float, style: float, timeouts: float = 0.0) -> dict:
+    return {"goal_rate": 1.0 - collisions - timeouts, "collision_rate": collisions,
+            "timeout_rate": timeouts, "mean_return_no_collision": style}
+
+
+def test_export_choice_puts_safety_with_every_walker_before_the_models_return(monkeypatch):
+    """A strict model's two candidates play every walker of the suite on held-out episodes:
+    one beyond the 1% gate with a single walker loses to one within it everywhere, however
+    much better its style; between two safe ones the higher mean return wins, a tie goes to
+    the later candidate (phase 2's head), and between two unsafe ones the smaller excess."""
+    from jaxcross.core.presets import SUITE
+    from jaxcross.learn import dqn, pipeline
+    from jaxcross.learn.config import TrainConfig
+
+    calls, table = [], {}
+
+    def fake_suite(layers, shift, scale, params, pedestrians, *, episodes, seed, **_):
+        calls.append((len(layers[0][0]), tuple(pedestrians), episodes, seed))
+        return {w: [dict(table[name].get(w, table[name]["*"])) for name in ("a", "b")]
+                for w in pedestrians}
+
+    monkeypatch.setattr(pipeline, "evaluate_suite", fake_suite)
+    cfg = TrainConfig().replaced({"hidden": (8,), "seed": 4, "export_select_episodes": 300})
+    nets = {n: dqn.init_network(jax.random.key(k), (8,)) for k, n in enumerate("ab")}
+    spec = pipeline.ModelSpec("1.0_1.0_1.0", "shaped", (0, 0, 0))
+
+    def choose(a: dict, b: dict) -> tuple[str, dict]:
+        table.update(a=a, b=b)
+        return pipeline.export_choice(cfg, spec, nets)
+
+    # b drives better but collides with 1.5% of one walker: beyond the 1% gate.
+    chosen, record = choose({"*": _walker_metrics(0.004, -50.0)},
+                            {"*": _walker_metrics(0.0, -20.0),
+                             "sidesteps": _walker_metrics(0.015, -20.0)})
+    assert chosen == "a" and calls[-1] == (2, SUITE, 300, 7)
+    assert [record["candidates"][n]["safe"] for n in "ab"] == [True, False]
+    assert record["chosen"] == "a" and record["episodes_per_direction"] == 300
+    assert set(record["candidates"]["b"]["pedestrians"]) == set(SUITE)
+    assert record["candidates"]["b"]["pedestrians"]["sidesteps"]["collision_rate"] == 0.015
+    # Both within every gate (1% is within): the model's own reward decides.
+    assert choose({"*": _walker_metrics(0.0, -50.0)}, {"*": _walker_metrics(0.01, -20.0)})[0] == "b"
+    assert choose({"*": _walker_metrics(0.0, -10.0)}, {"*": _walker_metrics(0.0, -20.0)})[0] == "a"
+    assert choose({"*": _walker_metrics(0.0, -20.0)}, {"*": _walker_metrics(0.0, -20.0)})[0] == "b"
+    # Neither safe: the one less far beyond the gates (time-outs count too).
+    assert choose({"*": _walker_metrics(0.03, -10.0)},
+                  {"*": _walker_metrics(0.0, -90.0, timeouts=0.03)})[0] == "b"
+    # The fixed-reward model has the same 1% gate.
+    fixed = pipeline.ModelSpec("fixed", "fixed", (0, 0, 0))
+    table.update(a={"*": _walker_metrics(0.0, -50.0)}, b={"*": _walker_metrics(0.015, -20.0)})
+    assert pipeline.export_choice(cfg, fixed, nets)[0] == "a"
+
+
+def test_strict_exports_replace_only_the_linear_variant_and_old_runs_keep_the_old_rule(
+        monkeypatch):
+    """When phase 1's base wins ``1.0_1.0_1.0``'s choice, it takes that variant's row of the
+    exported stack and no other; with ``export_select_episodes`` 0 (runs saved before it) the
+    fixed model is the selection episodes' choice and the linear variant its phase-2 head."""
+    from jaxcross.learn import pipeline
+    from jaxcross.learn.config import ADDED, TrainConfig
+
+    base_specs, variant_specs = pipeline.phase_models(TrainConfig())
+    linear = [s.name for s in variant_specs].index("1.0_1.0_1.0")
+    tree = lambda value, n=None: {"w": np.full((n, 3) if n else (3,), value, np.float32)}  # noqa: E731
+    phase_1 = (tree(1.0), tree(2.0))  # (base, fixed)
+    phase_2 = (tree(5.0, len(variant_specs)), tree(6.0))  # (variant heads, fixed head)
+    winners = {"fixed": pipeline.PHASE_2, "1.0_1.0_1.0": pipeline.PHASE_1}
+    seen = {}
+
+    def fake_choice(cfg, spec, candidates):
+        seen[spec.name] = {n: float(c["w"][0]) for n, c in candidates.items()}
+        return winners[spec.name], {"chosen": winners[spec.name]}
+
+    monkeypatch.setattr(pipeline, "export_choice", fake_choice)
+    fixed, variants, choices = pipeline._strict_exports(TrainConfig(), base_specs,
+                                                        variant_specs, phase_1, phase_2)
+    assert seen == {"fixed": {pipeline.PHASE_1: 2.0, pipeline.PHASE_2: 6.0},
+                    "1.0_1.0_1.0": {pipeline.PHASE_1: 1.0, pipeline.PHASE_2: 5.0}}
+    assert fixed["w"][0] == 6.0 and set(choices) == {"fixed", "1.0_1.0_1.0"}
+    rows = variants["w"][:, 0]
+    assert rows[linear] == 1.0 and np.all(np.delete(rows, linear) == 5.0)
+    assert phase_2[0]["w"][linear, 0] == 5.0  # the phase-2 stack itself is left as it was
+
+    monkeypatch.setattr(pipeline, "_better_fixed", lambda cfg, scratch, head: scratch)
+    old = TrainConfig().replaced({"export_select_episodes": ADDED["export_select_episodes"]})
+    fixed, variants, choices = pipeline._strict_exports(old, base_specs, variant_specs,
+                                                        phase_1, phase_2)
+    assert choices == {} and fixed["w"][0] == 2.0 and np.all(variants["w"] == 5.0)

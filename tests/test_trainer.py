@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import SMALL_ZOO_GROUP
 
 from jaxcross import zoo
 from jaxcross.core.presets import make_params, reference_params
@@ -371,3 +372,25 @@ def test_phase_1_gives_the_fixed_model_its_own_averaging_and_old_runs_keep_the_b
     old = load_config(tmp_path / "config.json")
     assert old.fixed_average_iterations == 0
     assert old.base_learner.fixed_average_iterations == old.base.average_iterations
+
+
+@pytest.mark.xdist_group(SMALL_ZOO_GROUP)
+def test_a_run_records_each_strict_models_export_choice(small_zoo):
+    """A real run's evaluation.json says, for the fixed-reward model and ``1.0_1.0_1.0``,
+    which candidate was exported and what each did with every walker of the suite; the
+    manifest's training steps follow the choice (phase 1's model trained phase 1 only)."""
+    from jaxcross.core.presets import SUITE
+
+    choices = json.loads((small_zoo / "evaluation.json").read_text())["export_choice"]
+    config = load_config(small_zoo / "config.json")
+    assert set(choices) == {"fixed", "1.0_1.0_1.0"}
+    steps = {m["name"]: m["training_steps"]
+             for m in json.loads((small_zoo / "manifest.json").read_text())["models"]}
+    phase_1 = config.base.iterations * config.base.envs
+    both = phase_1 + config.finetune.iterations * config.finetune.envs
+    for name, choice in choices.items():
+        assert choice["episodes_per_direction"] == config.export_select_episodes > 0
+        assert set(choice["candidates"]) == {pipeline.PHASE_1, pipeline.PHASE_2}
+        for candidate in choice["candidates"].values():
+            assert set(candidate["pedestrians"]) == set(SUITE)
+        assert steps[name] == (phase_1 if choice["chosen"] == pipeline.PHASE_1 else both)

@@ -223,6 +223,12 @@ class TrainConfig:
     select_episodes: int = 192
     """Held-out greedy episodes per direction used to keep each model's best weights during
     training (0 keeps the final weights)."""
+    export_select_episodes: int = 500
+    """Held-out greedy episodes per direction, with every walker of the suite, on which the
+    fixed-reward model and ``1.0_1.0_1.0`` each choose their exported weights between their
+    phase-1 model and their phase-2 head (``pipeline.export_choice``): within the 1% / 2%
+    gates with every walker first, then their own reward's return. 0: the fixed model as
+    before (the better on the selection episodes), ``1.0_1.0_1.0`` its phase-2 head."""
     variant_select_collisions: float = 0.02
     """Best-weights selection's collision gate for the shaped variants other than
     ``1.0_1.0_1.0``: their quality bar (2%), where the linear and the fixed-reward models keep
@@ -348,7 +354,7 @@ QUICK = {"base.iterations": 3_000, "finetune.iterations": 1_000, "finetune.envs"
          "finetune.warmup": 100, "base.average_iterations": 300, "fixed_average_iterations": 300,
          "finetune.average_iterations": 100, "buffer_size": 8_192, "eval_episodes": 50,
          "suite_episodes": 10, "chunk_iterations": 250, "select_episodes": 8, "selections": 2,
-         "base_selections": 0}
+         "base_selections": 0, "export_select_episodes": 8}
 """What ``--quick`` (``TrainConfig.quick``) changes."""
 
 _AT_LEAST_1 = (lambda v: v >= 1, "at least 1")
@@ -373,7 +379,8 @@ RANGES = {
     "buffer_size": _AT_LEAST_1, "gamma": _RATE, "max_grad_norm": _POSITIVE, "tau": _RATE,
     "target_update_period": _AT_LEAST_1, "n_step": _AT_LEAST_1,
     "epsilon_end": _PROBABILITY, "reward_scale": _POSITIVE,
-    "select_episodes": _AT_LEAST_0, "selections": _AT_LEAST_1,
+    "select_episodes": _AT_LEAST_0, "export_select_episodes": _AT_LEAST_0,
+    "selections": _AT_LEAST_1,
     "variant_select_collisions": _PROBABILITY,
     "base_selections": _AT_LEAST_0, "fixed_average_iterations": _AT_LEAST_0,
     "eval_episodes": _AT_LEAST_1,
@@ -437,7 +444,7 @@ def load_config(path: Path) -> TrainConfig:
 ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random_starts": 0.0,
          "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0,
          "paper_share": 0.2, "select_paper_share": 0.2, "variant_select_collisions": 0.01,
-         "fixed_average_iterations": 0}
+         "fixed_average_iterations": 0, "export_select_episodes": 0}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 

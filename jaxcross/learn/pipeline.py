@@ -192,9 +192,10 @@ def drive_logits(specs: list[ModelSpec], real: int, fixed_share: float,
 
 
 def _better_fixed(cfg, from_scratch, head):
-    """The exported fixed-reward model: phase 1's (trained from scratch) or phase 2's fixed
-    head on the shared torso: a safe one before an unsafe one, then the higher score on the
-    held-out selection episodes."""
+    """The exported fixed-reward model when ``cfg.export_select_episodes`` is 0 (runs saved
+    before that setting): phase 1's (trained from scratch) or phase 2's fixed head on the shared
+    torso, a safe one before an unsafe one, then the higher score on the held-out selection
+    episodes."""
     if cfg.select_episodes <= 0:
         return head
     spec = ModelSpec("fixed", "fixed", (0, 0, 0))
@@ -203,6 +204,69 @@ def _better_fixed(cfg, from_scratch, head):
                                          cfg.select_paper_share))(both)
     rank = [(bool(chosen.safe[i]), float(chosen.score[i])) for i in (0, 1)]
     return head if rank[1] >= rank[0] else from_scratch
+
+
+def export_choice(cfg, spec: ModelSpec, candidates: dict[str, dict]) -> tuple[str, dict]:
+    """Which of a strict model's candidate weights is exported, and why: the name of the chosen
+    one of ``candidates`` (name → one model's flax params, later names winning ties) and the
+    record of the choice for ``evaluation.json``.
+
+    The fixed-reward model and ``1.0_1.0_1.0`` have the strictest bars (≤ 1% collisions with
+    every walker of the suite), and each has two candidates: its phase-1 model (the fixed
+    model from scratch; the base, trained on the same linear reward) and its phase-2 head. A
+    best-weights selection's 384 mixture episodes hold two or three collisions of a model
+    that collides with 1.5% of paper walkers: they cannot tell it from one at 0.5%. So each
+    candidate plays ``cfg.export_select_episodes`` held-out episodes per direction with every
+    walker of ``presets.SUITE`` (seed + 3: neither training, selection nor the evaluation
+    uses it); one within the selection's gates with every walker (``snapshot_safe``) beats
+    one that is not, then the higher mean ``snapshot_score`` over the walkers wins: safety
+    first, then the model's own reward."""
+    names = list(candidates)
+    stacked = jax.tree.map(lambda *xs: np.stack(xs), *candidates.values())
+    layers = stacked_layers(to_zoo_layers(stacked))
+    params = _params([spec] * len(names), cfg, "preset")
+    gate = collision_gates(params, cfg.variant_select_collisions)
+    rows = evaluate_suite(layers, jax.numpy.asarray(dqn.INPUT_SHIFT),
+                          jax.numpy.asarray(dqn.INPUT_SCALE), params, SUITE,
+                          episodes=cfg.export_select_episodes, seed=cfg.seed + 3,
+                          models_per_batch=len(names))
+    record = {}
+    for i, name in enumerate(names):
+        walkers = {w: {k: ms[i][k] for k in SELECTION_LOGGED} for w, ms in rows.items()}
+        record[name] = {
+            "safe": all(snapshot_safe(ms[i], gate[i]) for ms in rows.values()),
+            "score": float(np.mean([snapshot_score(ms[i], gate[i]) for ms in rows.values()])),
+            "pedestrians": walkers}
+    chosen = max(reversed(names), key=lambda n: (record[n]["safe"], record[n]["score"]))
+    return chosen, {"episodes_per_direction": cfg.export_select_episodes, "chosen": chosen,
+                    "candidates": record}
+
+
+PHASE_1, PHASE_2 = "phase 1", "phase 2"
+"""The names of a strict model's two candidates in ``evaluation.json``'s ``export_choice``."""
+
+
+def _strict_exports(cfg, base_specs, variant_specs, phase_1, phase_2):
+    """The exported fixed-reward model and variants, with the record of each strict model's
+    choice (``export_choice``; none when ``cfg.export_select_episodes`` is 0, where the fixed
+    model is ``_better_fixed``'s and ``1.0_1.0_1.0`` its phase-2 head). ``phase_1`` is
+    (base, fixed) and ``phase_2`` (stacked variant heads, fixed head): one model's params
+    each, the variants' stacked in ``variant_specs``' order."""
+    (base, fixed), (variants, fixed_head) = phase_1, phase_2
+    if cfg.export_select_episodes <= 0:
+        return _better_fixed(cfg, fixed, fixed_head), variants, {}
+    choices = {}
+    chosen, choices[FIXED_NAME] = export_choice(cfg, base_specs[1],
+                                                {PHASE_1: fixed, PHASE_2: fixed_head})
+    fixed = fixed if chosen == PHASE_1 else fixed_head
+    i = next(i for i, s in enumerate(variant_specs) if s.name == BASE_NAME)
+    head = jax.tree.map(lambda x: x[i], variants)
+    chosen, choices[BASE_NAME] = export_choice(cfg, variant_specs[i],
+                                               {PHASE_1: base, PHASE_2: head})
+    if chosen == PHASE_1:
+        variants = jax.tree.map(lambda v, b: np.concatenate([v[:i], b[None], v[i + 1:]]),
+                                variants, base)
+    return fixed, variants, choices
 
 
 def to_zoo_layers(online) -> dict[str, np.ndarray]:
@@ -257,8 +321,9 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
                                learner=relabel.LEARNER, **common)
     variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), kept)
     fixed_head = jax.tree.map(lambda x: np.asarray(x[len(variant_specs)]), kept)
-    fixed_online = _better_fixed(cfg, fixed_online, fixed_head)
     del models
+    fixed_online, variant_online, choices = _strict_exports(
+        cfg, base_specs, variant_specs, (base_online, fixed_online), (variant_online, fixed_head))
 
     # Export: fixed first, then the variants (the published zoo's order).
     all_online = jax.tree.map(lambda f, v: np.concatenate([f[None], v]), fixed_online,
@@ -283,7 +348,11 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
                  for ped, ms in rows.items()}
     steps = {"base": base_cfg.iterations * base_cfg.envs_per_model,
              "finetune": ft_cfg.iterations * ft_cfg.envs_per_model}
-    models_meta = [_model_entry(s, m, steps) for s, m in zip(specs, metrics, strict=True)]
+    from_phase_1 = {name for name, c in choices.items() if c["chosen"] == PHASE_1}
+    if cfg.export_select_episodes <= 0:
+        from_phase_1.add(FIXED_NAME)  # the old rule's record: the fixed model counted phase 1
+    models_meta = [_model_entry(s, m, steps, s.name in from_phase_1)
+                   for s, m in zip(specs, metrics, strict=True)]
     network = {"type": "mlp-relu", "activation": "relu",
                "layers": [14, *cfg.hidden, 25],
                "input_shift": dqn.INPUT_SHIFT.tolist(), "input_scale": dqn.INPUT_SCALE.tolist()}
@@ -297,7 +366,8 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
         write_json(run_dir / "evaluation.json", {
             "pedestrian": cfg.pedestrian, "episodes_per_direction": cfg.eval_episodes,
             "models": {m["name"]: m["evaluation"] for m in models_meta},
-            "suite_episodes_per_direction": cfg.suite_episodes, "pedestrians": suite})
+            "suite_episodes_per_direction": cfg.suite_episodes, "pedestrians": suite,
+            "export_choice": choices})
     if figures is not None and writer:
         finish.step("figures")
         figures(run_dir, models_meta, suite)
@@ -305,9 +375,9 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     return _summary(models_meta, suite, specs)
 
 
-def _model_entry(spec: ModelSpec, metrics: dict, steps: dict) -> dict:
+def _model_entry(spec: ModelSpec, metrics: dict, steps: dict, phase_1_only: bool) -> dict:
     shaped = spec.reward == "shaped"
-    trained = steps["base"] + (steps["finetune"] if spec.name != FIXED_NAME else 0)
+    trained = steps["base"] + (0 if phase_1_only else steps["finetune"])
     return {
         "name": spec.name,
         "reward": spec.reward,
