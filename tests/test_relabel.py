@@ -180,31 +180,6 @@ def test_drive_logits_give_the_fixed_head_its_share_and_padding_none():
     np.testing.assert_allclose(even[1] / even[1].sum(), [0.5, 0.5, 0.0, 0.0])
 
 
-
-def test_drive_logits_give_the_linear_head_its_share_beside_the_fixed_heads():
-    """With ``linear_share`` the θ = 0 head drives that share of its group's episodes, the
-    fixed head keeps its own, the other shaped heads split what is left."""
-    from jaxcross.learn.pipeline import ModelSpec, drive_logits
-
-    shaped = [ModelSpec(f"v{i}", "shaped", (i - 2, 1, 0)) for i in range(4)]
-    linear = ModelSpec("1.0_1.0_1.0", "shaped", (0, 0, 0))
-    fixed = ModelSpec("fixed#head", "fixed", (0, 0, 0))
-    specs = [shaped[0], linear, shaped[1], shaped[2], shaped[3], fixed]  # 2 groups of 3
-
-    def shares(*args):
-        share = np.exp(drive_logits(specs, 6, *args))
-        return share / share.sum(axis=1, keepdims=True)
-
-    np.testing.assert_allclose(shares(0.25, 2, 0.4), [[0.3, 0.4, 0.3], [0.375, 0.375, 0.25]])
-    np.testing.assert_allclose(shares(0.25, 2, 0.0)[0], [1 / 3] * 3)
-    one = shares(0.25, 1, 0.15)[0]  # one group: both shares taken, four heads split 60%
-    np.testing.assert_allclose(one, [0.15, 0.15, 0.15, 0.15, 0.15, 0.25])
-    from jaxcross.learn.config import TrainConfig
-
-    with pytest.raises(ValueError, match=r"fixed_share \+ finetune\.linear_share must be "
-                                         r"below 1, got 0\.25 \+ 0\.75"):
-        TrainConfig().replaced({"finetune.groups": 1, "finetune.linear_share": 0.75})
-
 @pytest.mark.parametrize("pedestrian, trained", [("mixture", 0.5), ("slow", 0.0)])
 def test_the_heads_train_on_the_runs_paper_share_and_are_selected_on_the_selection_share(
         pedestrian, trained):

@@ -137,9 +137,6 @@ class FinetuneConfig(PhaseConfig):
     """Share of its group's episodes that the fixed-reward head drives (the shaped heads split
     the rest): its greedy driving differs from theirs, and learning from their data alone
     leaves the states it reaches unvisited."""
-    linear_share: float = 0.0
-    """Share of its group's episodes that the linear head (``1.0_1.0_1.0``, θ = 0) drives; 0
-    = an even share with the other shaped heads (1/63 of its group's on 2 groups)."""
     warmup: int = 1_000
     """Iterations of data collection before the first update. A fresh buffer that holds only
     the first steps of episodes makes the network forget the crossing."""
@@ -377,7 +374,6 @@ RANGES = {
     **{f"base.{k}": v for k, v in _PHASE.items()},
     **{f"finetune.{k}": v for k, v in _PHASE.items()},
     "finetune.groups": _AT_LEAST_1, "finetune.fixed_share": (lambda v: 0 <= v < 1, "in [0, 1)"),
-    "finetune.linear_share": (lambda v: 0 <= v < 1, "in [0, 1)"),
     "finetune.warmup": _AT_LEAST_0, "finetune.epsilon": _PROBABILITY,
     "finetune.action_gap": (lambda v: 0 <= v < 1, "in [0, 1)"),
     "buffer_size": _AT_LEAST_1, "gamma": _RATE, "max_grad_norm": _POSITIVE, "tau": _RATE,
@@ -424,10 +420,6 @@ def _check_ranges(cfg: TrainConfig) -> None:
         raise ValueError(f"n_step must be at most buffer_size / envs = {rows}, got {cfg.n_step}")
     from jaxcross.core.presets import THETAS
 
-    if cfg.finetune.groups == 1 and cfg.finetune.fixed_share + cfg.finetune.linear_share >= 1:
-        raise ValueError(f"with one group, finetune.fixed_share + finetune.linear_share must "
-                         f"be below 1, got {cfg.finetune.fixed_share} + "
-                         f"{cfg.finetune.linear_share}")
     heads = len(THETAS) ** 3 * cfg.seeds_per_variant + 1
     if cfg.finetune.groups > heads:
         raise ValueError(f"finetune.groups must be at most the {heads} phase-2 heads, got "
@@ -452,8 +444,7 @@ def load_config(path: Path) -> TrainConfig:
 ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random_starts": 0.0,
          "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0,
          "paper_share": 0.2, "select_paper_share": 0.2, "variant_select_collisions": 0.01,
-         "fixed_average_iterations": 0, "export_select_episodes": 0,
-         "finetune.linear_share": 0.0}
+         "fixed_average_iterations": 0, "export_select_episodes": 0}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 

@@ -169,38 +169,26 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     start = relabel.heads_from_net(jax.tree.map(jax.numpy.asarray, base_online), heads)
     start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
     group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
-    drive = drive_logits(specs, len(head_specs), cfg.finetune.fixed_share, groups,
-                         cfg.finetune.linear_share)
+    drive = drive_logits(specs, len(head_specs), cfg.finetune.fixed_share, groups)
     init = lambda *rows: relabel.init_groups(*rows[:2], ft_cfg, *rows[2:])  # noqa: E731
     models = sharding.build_sharded(init, (_keys(cfg.seed, 2, group_specs), params, start,
                                           drive), sharding.model_mesh())
     return models, params, _paper_share(standard, cfg, cfg.select_paper_share)
 
 
-def drive_logits(specs: list[ModelSpec], real: int, fixed_share: float, groups: int,
-                 linear_share: float = 0.0) -> np.ndarray:
+def drive_logits(specs: list[ModelSpec], real: int, fixed_share: float,
+                 groups: int) -> np.ndarray:
     """Log-weights [G, H] of the episodes each head drives in its group: a fixed-reward head
-    drives ``fixed_share`` of its group's episodes and a linear one (θ = 0) ``linear_share``
-    (0: an even share), the other shaped heads split the rest evenly, and padding heads (flat
-    index ≥ ``real``) drive none."""
+    drives ``fixed_share`` of its group's episodes, the shaped heads split the rest evenly,
+    and padding heads (flat index ≥ ``real``) drive none."""
     weight = (np.arange(len(specs)) < real).astype(float).reshape(groups, -1)
-    shares = {"fixed": fixed_share, "linear": linear_share}
-    kind = np.array([_drive_kind(s) for s in specs]).reshape(groups, -1)
-    for g in range(groups):
-        own = {k: (kind[g] == k) & (weight[g] > 0) for k, share in shares.items() if share > 0}
-        own = {k: mask for k, mask in own.items() if mask.any()}
-        even = weight[g].sum() - sum(mask.sum() for mask in own.values())
-        taken = sum(shares[k] for k in own)
-        for k, mask in own.items() if even > 0 else ():
-            weight[g, mask] = shares[k] / (1.0 - taken) * even / mask.sum()
+    fixed = np.array([s.reward == "fixed" for s in specs]).reshape(groups, -1) & (weight > 0)
+    for g in np.flatnonzero(fixed.any(axis=1)):
+        shaped = weight[g, ~fixed[g]].sum()
+        if shaped > 0 and fixed_share > 0:
+            weight[g, fixed[g]] = fixed_share / (1.0 - fixed_share) * shaped / fixed[g].sum()
     with np.errstate(divide="ignore"):
         return np.log(weight)
-
-
-def _drive_kind(spec: ModelSpec) -> str:
-    if spec.reward == "fixed":
-        return "fixed"
-    return "linear" if spec.theta == BASE_THETA else "shaped"
 
 
 def _better_fixed(cfg, from_scratch, head):
