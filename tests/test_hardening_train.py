@@ -449,8 +449,8 @@ def test_console_scripts_point_at_callables():
 def test_license_and_citation():
     license_text = (ROOT / "LICENSE").read_text()
     assert license_text.startswith("MIT License")
-    assert "MIT" in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["license"][
-        "text"]
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert project["license"] == "MIT" and project["license-files"] == ["LICENSE"]
     cff = yaml.safe_load((ROOT / "CITATION.cff").read_text())
     assert cff["cff-version"] == "1.2.0" and cff["license"] == "MIT"
     study = cff["preferred-citation"]
