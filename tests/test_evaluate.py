@@ -607,3 +607,19 @@ def test_strict_exports_replace_only_the_linear_variant_and_old_runs_keep_the_ol
     fixed, variants, choices = pipeline._strict_exports(old, base_specs, variant_specs,
                                                         phase_1, phase_2)
     assert choices == {} and fixed["w"][0] == 2.0 and np.all(variants["w"] == 5.0)
+
+
+def test_the_run_summary_says_what_each_export_choice_found():
+    from jaxcross.learn import pipeline
+
+    choices = {"fixed": {"chosen": "phase 1", "episodes_per_direction": 500, "candidates": {
+                   "phase 1": {"safe": True}, "phase 2": {"safe": False}}},
+               "1.0_1.0_1.0": {"chosen": "phase 2", "episodes_per_direction": 500,
+                               "candidates": {"phase 1": {"safe": False},
+                                              "phase 2": {"safe": False}}}}
+    assert pipeline._choice_summary(choices) == [
+        "fixed: exported its phase 1 model (within the gates with every walker: phase 1; 500 "
+        "episodes per direction per walker)",
+        "1.0_1.0_1.0: exported its phase 2 model (no candidate within the gates with every "
+        "walker; 500 episodes per direction per walker)"]
+    assert pipeline._choice_summary({}) == []

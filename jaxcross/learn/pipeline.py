@@ -376,7 +376,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
         finish.step("figures")
         figures(run_dir, models_meta, suite)
     finish.close()
-    return _summary(models_meta, suite, specs)
+    return _summary(models_meta, suite, specs) + _choice_summary(choices)
 
 
 def _model_entry(spec: ModelSpec, metrics: dict, steps: dict, phase_1_only: bool) -> dict:
@@ -392,6 +392,19 @@ def _model_entry(spec: ModelSpec, metrics: dict, steps: dict, phase_1_only: bool
         "seed": spec.seed,
         "evaluation": metrics,
     }
+
+
+def _choice_summary(choices: dict) -> list[str]:
+    """One line per strict model's export choice: the candidate exported, and whether any
+    candidate was within the gates with every walker."""
+    lines = []
+    for name, choice in choices.items():
+        safe = [n for n, c in choice["candidates"].items() if c["safe"]]
+        verdict = (f"within the gates with every walker: {', '.join(safe)}" if safe
+                   else "no candidate within the gates with every walker")
+        lines.append(f"{name}: exported its {choice['chosen']} model ({verdict}; "
+                     f"{choice['episodes_per_direction']} episodes per direction per walker)")
+    return lines
 
 
 def _env_summary(preset: str) -> dict:
