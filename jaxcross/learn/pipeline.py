@@ -191,6 +191,10 @@ def drive_logits(specs: list[ModelSpec], real: int, fixed_share: float,
         return np.log(weight)
 
 
+PHASE_1, PHASE_2 = "phase 1", "phase 2"
+"""The names of a strict model's two candidates in ``evaluation.json``'s ``export_choice``."""
+
+
 def _better_fixed(cfg, from_scratch, head):
     """The exported fixed-reward model when ``cfg.export_select_episodes`` is 0 (runs saved
     before that setting): phase 1's (trained from scratch) or phase 2's fixed head on the shared
@@ -202,8 +206,15 @@ def _better_fixed(cfg, from_scratch, head):
     both = jax.tree.map(lambda a, b: np.stack([a, b]), from_scratch, head)
     chosen = _selector(cfg, _paper_share(_params([spec, spec], cfg), cfg,
                                          cfg.select_paper_share))(both)
-    rank = [(bool(chosen.safe[i]), float(chosen.score[i])) for i in (0, 1)]
-    return head if rank[1] >= rank[0] else from_scratch
+    ranked = {name: (bool(chosen.safe[i]), float(chosen.score[i]))
+              for i, name in enumerate((PHASE_1, PHASE_2))}
+    return head if _preferred(ranked) == PHASE_2 else from_scratch
+
+
+def _preferred(ranked: dict[str, tuple[bool, float]]) -> str:
+    """The name whose (safe, score) ranks highest: a safe candidate before an unsafe one,
+    then the higher score; a later name wins a tie (phase 2's head over phase 1's model)."""
+    return max(reversed(list(ranked)), key=ranked.__getitem__)
 
 
 def export_choice(cfg, spec: ModelSpec, candidates: dict[str, dict]) -> tuple[str, dict]:
@@ -237,13 +248,9 @@ def export_choice(cfg, spec: ModelSpec, candidates: dict[str, dict]) -> tuple[st
             "safe": all(snapshot_safe(ms[i], gate[i]) for ms in rows.values()),
             "score": float(np.mean([snapshot_score(ms[i], gate[i]) for ms in rows.values()])),
             "pedestrians": walkers}
-    chosen = max(reversed(names), key=lambda n: (record[n]["safe"], record[n]["score"]))
+    chosen = _preferred({n: (record[n]["safe"], record[n]["score"]) for n in names})
     return chosen, {"episodes_per_direction": cfg.export_select_episodes, "chosen": chosen,
                     "candidates": record}
-
-
-PHASE_1, PHASE_2 = "phase 1", "phase 2"
-"""The names of a strict model's two candidates in ``evaluation.json``'s ``export_choice``."""
 
 
 def _strict_exports(cfg, base_specs, variant_specs, phase_1, phase_2):
@@ -267,6 +274,15 @@ def _strict_exports(cfg, base_specs, variant_specs, phase_1, phase_2):
         variants = jax.tree.map(lambda v, b: np.concatenate([v[:i], b[None], v[i + 1:]]),
                                 variants, base)
     return fixed, variants, choices
+
+
+def _phase_1_exports(cfg, choices: dict) -> set[str]:
+    """The exported models trained in phase 1 only (the manifest's training steps): those whose
+    export choice took phase 1's model. The rule of before (``export_select_episodes`` 0)
+    records no choice, and its runs counted the fixed model as phase 1's, as they still do."""
+    if cfg.export_select_episodes <= 0:
+        return {FIXED_NAME}
+    return {name for name, c in choices.items() if c["chosen"] == PHASE_1}
 
 
 def to_zoo_layers(online) -> dict[str, np.ndarray]:
@@ -352,9 +368,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
                  for ped, ms in rows.items()}
     steps = {"base": base_cfg.iterations * base_cfg.envs_per_model,
              "finetune": ft_cfg.iterations * ft_cfg.envs_per_model}
-    from_phase_1 = {name for name, c in choices.items() if c["chosen"] == PHASE_1}
-    if cfg.export_select_episodes <= 0:
-        from_phase_1.add(FIXED_NAME)  # the old rule's record: the fixed model counted phase 1
+    from_phase_1 = _phase_1_exports(cfg, choices)
     models_meta = [_model_entry(s, m, steps, s.name in from_phase_1)
                    for s, m in zip(specs, metrics, strict=True)]
     network = {"type": "mlp-relu", "activation": "relu",
