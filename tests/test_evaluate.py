@@ -574,18 +574,20 @@ def test_export_choice_puts_safety_with_every_walker_before_the_models_return(mo
 
 def test_strict_exports_replace_only_the_linear_variant_and_old_runs_keep_the_old_rule(
         monkeypatch):
-    """When phase 1's base wins ``1.0_1.0_1.0``'s choice, it takes that variant's row of the
-    exported stack and no other; with ``export_select_episodes`` 0 (runs saved before it) the
-    fixed model is the selection episodes' choice and the linear variant its phase-2 head."""
+    """When a phase-1 candidate wins ``1.0_1.0_1.0``'s choice (the base, or its slower
+    average), it takes that variant's row of the exported stack and no other; a run without
+    the slower average offers two candidates; with ``export_select_episodes`` 0 (runs saved
+    before it) the fixed model is the selection episodes' choice and the linear variant its
+    phase-2 head."""
     from jaxcross.learn import pipeline
     from jaxcross.learn.config import ADDED, TrainConfig
 
     base_specs, variant_specs = pipeline.phase_models(TrainConfig())
     linear = [s.name for s in variant_specs].index("1.0_1.0_1.0")
     tree = lambda value, n=None: {"w": np.full((n, 3) if n else (3,), value, np.float32)}  # noqa: E731
-    phase_1 = (tree(1.0), tree(2.0))  # (base, fixed)
+    phase_1 = (tree(1.0), tree(2.0), tree(3.0))  # (base, fixed, the base's slower average)
     phase_2 = (tree(5.0, len(variant_specs)), tree(6.0))  # (variant heads, fixed head)
-    winners = {"fixed": pipeline.PHASE_2, "1.0_1.0_1.0": pipeline.PHASE_1}
+    winners = {"fixed": pipeline.PHASE_2, "1.0_1.0_1.0": pipeline.PHASE_1_SLOW}
     seen = {}
 
     def fake_choice(cfg, spec, candidates):
@@ -596,11 +598,21 @@ def test_strict_exports_replace_only_the_linear_variant_and_old_runs_keep_the_ol
     fixed, variants, choices = pipeline._strict_exports(TrainConfig(), base_specs,
                                                         variant_specs, phase_1, phase_2)
     assert seen == {"fixed": {pipeline.PHASE_1: 2.0, pipeline.PHASE_2: 6.0},
-                    "1.0_1.0_1.0": {pipeline.PHASE_1: 1.0, pipeline.PHASE_2: 5.0}}
+                    "1.0_1.0_1.0": {pipeline.PHASE_1: 1.0, pipeline.PHASE_1_SLOW: 3.0,
+                                    pipeline.PHASE_2: 5.0}}
     assert fixed["w"][0] == 6.0 and set(choices) == {"fixed", "1.0_1.0_1.0"}
     rows = variants["w"][:, 0]
-    assert rows[linear] == 1.0 and np.all(np.delete(rows, linear) == 5.0)
+    assert rows[linear] == 3.0 and np.all(np.delete(rows, linear) == 5.0)
     assert phase_2[0]["w"][linear, 0] == 5.0  # the phase-2 stack itself is left as it was
+    assert pipeline._phase_1_exports(TrainConfig(), {
+        n: {"chosen": c} for n, c in winners.items()}) == {"1.0_1.0_1.0"}
+
+    winners["1.0_1.0_1.0"] = pipeline.PHASE_1
+    fixed, variants, choices = pipeline._strict_exports(TrainConfig(), base_specs,
+                                                        variant_specs, (*phase_1[:2], None),
+                                                        phase_2)
+    assert seen["1.0_1.0_1.0"] == {pipeline.PHASE_1: 1.0, pipeline.PHASE_2: 5.0}
+    assert variants["w"][linear, 0] == 1.0
 
     monkeypatch.setattr(pipeline, "_better_fixed", lambda cfg, scratch, head: scratch)
     old = TrainConfig().replaced({"export_select_episodes": ADDED["export_select_episodes"]})

@@ -355,6 +355,11 @@ def test_each_model_averages_its_weights_over_its_own_time_constant():
     np.testing.assert_array_equal(step(trainer.LearnerConfig(average_iterations=0,
                                                              fixed_average_iterations=10)),
                                   np.array([1.0, 0.1], np.float32))
+    # The second, slower average has one time constant for every model; 0 or 1 = online.
+    slow = trainer.exponential_average(average, online, 8)
+    np.testing.assert_allclose(np.asarray(slow["w"]), 0.125, rtol=1e-6)
+    assert trainer.exponential_average(average, online, 0) is online
+    assert trainer.exponential_average(average, online, 1) is online
 
 
 def test_phase_1_gives_the_fixed_model_its_own_averaging_and_old_runs_keep_the_bases(tmp_path):
@@ -374,6 +379,17 @@ def test_phase_1_gives_the_fixed_model_its_own_averaging_and_old_runs_keep_the_b
     assert old.base_learner.fixed_average_iterations == old.base.average_iterations
 
 
+def test_phase_1_keeps_a_slower_average_of_the_base_and_old_runs_do_not(tmp_path):
+    cfg = TrainConfig()
+    assert cfg.base_learner.slow_average_iterations == cfg.linear_average_iterations == 15_000
+    assert cfg.finetune_learner.slow_average_iterations == 0  # phase 2 keeps one average
+    saved = dataclasses.asdict(cfg)
+    del saved["linear_average_iterations"]
+    (tmp_path / "config.json").write_text(json.dumps(saved))
+    old = load_config(tmp_path / "config.json")
+    assert old.linear_average_iterations == old.base_learner.slow_average_iterations == 0
+
+
 @pytest.mark.xdist_group(SMALL_ZOO_GROUP)
 def test_a_run_records_each_strict_models_export_choice(small_zoo):
     """A real run's evaluation.json says, for the fixed-reward model and ``1.0_1.0_1.0``,
@@ -388,9 +404,17 @@ def test_a_run_records_each_strict_models_export_choice(small_zoo):
              for m in json.loads((small_zoo / "manifest.json").read_text())["models"]}
     phase_1 = config.base.iterations * config.base.envs
     both = phase_1 + config.finetune.iterations * config.finetune.envs
+    assert config.linear_average_iterations > 0
+    slow = {"fixed": set(), "1.0_1.0_1.0": {pipeline.PHASE_1_SLOW}}
     for name, choice in choices.items():
         assert choice["episodes_per_direction"] == config.export_select_episodes > 0
-        assert set(choice["candidates"]) == {pipeline.PHASE_1, pipeline.PHASE_2}
+        assert set(choice["candidates"]) == {pipeline.PHASE_1, pipeline.PHASE_2} | slow[name]
         for candidate in choice["candidates"].values():
             assert set(candidate["pedestrians"]) == set(SUITE)
-        assert steps[name] == (phase_1 if choice["chosen"] == pipeline.PHASE_1 else both)
+        assert steps[name] == (both if choice["chosen"] == pipeline.PHASE_2 else phase_1)
+    # The base's slower average has its own best-weights selection, logged beside the base's.
+    rows = [json.loads(line) for line in (small_zoo / "selections.jsonl").read_text().splitlines()]
+    phase_1_rows = [r for r in rows if r["phase"] == "base"]
+    names = [r["model"] for r in phase_1_rows]
+    assert names.count(pipeline.SLOW_BASE) == names.count("1.0_1.0_1.0") >= 1
+    assert set(names) == {"1.0_1.0_1.0", "fixed", pipeline.SLOW_BASE}

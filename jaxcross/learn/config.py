@@ -69,6 +69,9 @@ class LearnerConfig:
     fixed_average_iterations: int | None = None
     """The fixed-reward model's own averaging time constant (phase 1's per-model learner only;
     None = ``average_iterations``)."""
+    slow_average_iterations: int = 0
+    """The time constant of every model's second weight average (``ModelState.slow``; phase 1's
+    per-model learner only; 0 or 1 = the online weights)."""
     reward_scale: float = 0.01
     reward_floor: float = -4_000.0
     """−∞ (the reference collision) is replaced by this, before scaling."""
@@ -195,6 +198,13 @@ class TrainConfig:
     the fixed model's worst collision rate across the paper, sidesteps, pauses and mixture
     walkers fell from a mean of 1.82% to 1.13%, where a whole run with the base at 15,000 too
     left fewer variants safe with sidestepping walkers (README, stop 27)."""
+    linear_average_iterations: int = 15_000
+    """Phase 1: the base model also keeps a second, slower average of its weights with this time
+    constant, in iterations (0 = none), selected like every model; its best snapshot is a third
+    candidate of ``1.0_1.0_1.0``'s export choice (``export_select_episodes``), beside the base
+    and its phase-2 head. Phase 2 still starts from the base's own average: a whole run with the
+    base averaged over 15,000 iterations left fewer variants safe with sidestepping walkers,
+    while the linear reward's model was safer with it (README, stops 27 and 29)."""
     finetune: FinetuneConfig = FinetuneConfig(iterations=40_000, envs=64, batch=256, updates=1,
                                               lr=2e-4, lr_end=2e-5, max_hold=100,
                                               random_starts=0.3, average_iterations=5_000)
@@ -241,8 +251,9 @@ class TrainConfig:
     """Best-weights selections per phase (phase 1: unless ``base_selections``), evenly spaced,
     the last at the end."""
     base_selections: int = 30
-    """Best-weights selections of phase 1 (0 = ``selections``). Phase 1 has two models, so a
-    selection costs about 2 s there against 12–18 s for phase 2's 126; and its base's greedy
+    """Best-weights selections of phase 1 (0 = ``selections``). Phase 1 has two models
+    (three nets, with the base's slower average), so a selection costs a few seconds there
+    against 12–18 s for phase 2's 126; and its base's greedy
     driving still wanders between snapshots (seed 1: within the gate at 2 of 30 selections,
     at none of the 6 it had before), while every variant starts from it."""
     eval_episodes: int = 1000
@@ -272,7 +283,8 @@ class TrainConfig:
         """Phase 1's learner: the base shaped model and the fixed model, from scratch."""
         return self._learner(self.base, epsilon_start=1.0, learning_starts=4 * self.base.batch,
                              fixed_average_iterations=(self.fixed_average_iterations
-                                                       or self.base.average_iterations))
+                                                       or self.base.average_iterations),
+                             slow_average_iterations=self.linear_average_iterations)
 
     @property
     def finetune_learner(self) -> LearnerConfig:
@@ -352,6 +364,7 @@ def named(path: str) -> str:
 _FLAGS = {"base.lr": "--lr", "base.lr_end": "--lr-end"}
 QUICK = {"base.iterations": 3_000, "finetune.iterations": 1_000, "finetune.envs": 16,
          "finetune.warmup": 100, "base.average_iterations": 300, "fixed_average_iterations": 300,
+         "linear_average_iterations": 600,
          "finetune.average_iterations": 100, "buffer_size": 8_192, "eval_episodes": 50,
          "suite_episodes": 10, "chunk_iterations": 250, "select_episodes": 8, "selections": 2,
          "base_selections": 0, "export_select_episodes": 8}
@@ -383,6 +396,7 @@ RANGES = {
     "selections": _AT_LEAST_1,
     "variant_select_collisions": _PROBABILITY,
     "base_selections": _AT_LEAST_0, "fixed_average_iterations": _AT_LEAST_0,
+    "linear_average_iterations": _AT_LEAST_0,
     "eval_episodes": _AT_LEAST_1,
     "suite_episodes": _AT_LEAST_0, "chunk_iterations": _AT_LEAST_1,
     "checkpoint_every_s": _AT_LEAST_0,
@@ -444,7 +458,7 @@ def load_config(path: Path) -> TrainConfig:
 ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random_starts": 0.0,
          "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0,
          "paper_share": 0.2, "select_paper_share": 0.2, "variant_select_collisions": 0.01,
-         "fixed_average_iterations": 0, "export_select_episodes": 0}
+         "fixed_average_iterations": 0, "export_select_episodes": 0, "linear_average_iterations": 0}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 

@@ -191,8 +191,21 @@ def drive_logits(specs: list[ModelSpec], real: int, fixed_share: float,
         return np.log(weight)
 
 
-PHASE_1, PHASE_2 = "phase 1", "phase 2"
-"""The names of a strict model's two candidates in ``evaluation.json``'s ``export_choice``."""
+PHASE_1, PHASE_1_SLOW, PHASE_2 = "phase 1", "phase 1, slow average", "phase 2"
+"""The names of a strict model's candidates in ``evaluation.json``'s ``export_choice``: its
+phase-1 model, the base's slower average (``1.0_1.0_1.0`` only, with
+``linear_average_iterations``), its phase-2 head."""
+SLOW_BASE = f"{BASE_NAME}#slow"  # phase 1's slower average of the base, in selections.jsonl
+
+
+def _phase_1_nets(slow: bool) -> trainer.Learner:
+    """Phase 1's learner: what it scores and keeps is every model's average, and with ``slow``
+    one net more, last, the base's slower average (the base is model 0)."""
+    if not slow:
+        return trainer.PER_MODEL
+    both = lambda m: jax.tree.map(  # noqa: E731
+        lambda a, w: jax.numpy.concatenate([a, w[:1]]), m.average, m.slow)
+    return trainer.PER_MODEL._replace(nets=both)
 
 
 def _better_fixed(cfg, from_scratch, head):
@@ -224,7 +237,8 @@ def export_choice(cfg, spec: ModelSpec, candidates: dict[str, dict]) -> tuple[st
 
     The fixed-reward model and ``1.0_1.0_1.0`` have the strictest bars (≤ 1% collisions with
     every walker of the suite), and each has two candidates: its phase-1 model (the fixed
-    model from scratch; the base, trained on the same linear reward) and its phase-2 head. A
+    model from scratch; the base, trained on the same linear reward) and its phase-2 head;
+    ``1.0_1.0_1.0`` also the base's slower weight average (``linear_average_iterations``). A
     best-weights selection's 384 mixture episodes hold two or three collisions of a model
     that collides with 1.5% of paper walkers: they cannot tell it from one at 0.5%. So each
     candidate plays ``cfg.export_select_episodes`` held-out episodes per direction with every
@@ -258,8 +272,9 @@ def _strict_exports(cfg, base_specs, variant_specs, phase_1, phase_2):
     choice (``export_choice``; none when ``cfg.export_select_episodes`` is 0, where the fixed
     model is ``_better_fixed``'s and ``1.0_1.0_1.0`` its phase-2 head). ``phase_1`` is
     (base, fixed) and ``phase_2`` (stacked variant heads, fixed head): one model's params
-    each, the variants' stacked in ``variant_specs``' order."""
-    (base, fixed), (variants, fixed_head) = phase_1, phase_2
+    each, the variants' stacked in ``variant_specs``' order; ``phase_1`` also holds the base's
+    slower average, or None."""
+    (base, fixed, slow), (variants, fixed_head) = phase_1, phase_2
     if cfg.export_select_episodes <= 0:
         return _better_fixed(cfg, fixed, fixed_head), variants, {}
     choices = {}
@@ -268,11 +283,12 @@ def _strict_exports(cfg, base_specs, variant_specs, phase_1, phase_2):
     fixed = fixed if chosen == PHASE_1 else fixed_head
     i = next(i for i, s in enumerate(variant_specs) if s.name == BASE_NAME)
     head = jax.tree.map(lambda x: x[i], variants)
-    chosen, choices[BASE_NAME] = export_choice(cfg, variant_specs[i],
-                                               {PHASE_1: base, PHASE_2: head})
-    if chosen == PHASE_1:
+    linear = {PHASE_1: base, **({PHASE_1_SLOW: slow} if slow is not None else {}),
+              PHASE_2: head}
+    chosen, choices[BASE_NAME] = export_choice(cfg, variant_specs[i], linear)
+    if chosen != PHASE_2:
         variants = jax.tree.map(lambda v, b: np.concatenate([v[:i], b[None], v[i + 1:]]),
-                                variants, base)
+                                variants, linear[chosen])
     return fixed, variants, choices
 
 
@@ -282,7 +298,7 @@ def _phase_1_exports(cfg, choices: dict) -> set[str]:
     records no choice, and its runs counted the fixed model as phase 1's, as they still do."""
     if cfg.export_select_episodes <= 0:
         return {FIXED_NAME}
-    return {name for name, c in choices.items() if c["chosen"] == PHASE_1}
+    return {name for name, c in choices.items() if c["chosen"] != PHASE_2}
 
 
 def to_zoo_layers(online) -> dict[str, np.ndarray]:
@@ -308,17 +324,21 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     # Phase 1: base shaped + fixed, from scratch.
     base_cfg = cfg.base_learner
     specs = _padded(base_specs)
-    standard = _params(specs, cfg)
-    params = _paper_share(standard, cfg, cfg.paper_share)
+    params = _paper_share(_params(specs, cfg), cfg, cfg.paper_share)
     models = sharding.build_sharded(lambda k, p: trainer.init_models(k, p, base_cfg),
                                    (_keys(cfg.seed, 1, specs), params), sharding.model_mesh())
+    slow = cfg.linear_average_iterations > 0
+    nets = specs + base_specs[:1] * slow  # what phase 1 scores and keeps (_phase_1_nets)
+    names = [s.name for s in base_specs] + [None] * (len(specs) - len(base_specs))
     _, kept = runner.run_phase("base", models, params, base_cfg,
                                model_names=[s.name for s in base_specs],
-                               select=_selector(cfg, _paper_share(standard, cfg,
+                               net_names=names + [SLOW_BASE] * slow, learner=_phase_1_nets(slow),
+                               select=_selector(cfg, _paper_share(_params(nets, cfg), cfg,
                                                                   cfg.select_paper_share)),
                                selections=cfg.base_selections or cfg.selections, **common)
-    base_online = jax.tree.map(lambda x: np.asarray(x[0]), kept)
-    fixed_online = jax.tree.map(lambda x: np.asarray(x[1]), kept)
+    row = lambda i: jax.tree.map(lambda x: np.asarray(x[i]), kept)  # noqa: E731
+    base_online, fixed_online = row(0), row(1)
+    slow_online = row(len(specs)) if slow else None
     del models
 
     # Phase 2: every variant a head of a multi-head net started from the base weights, every
@@ -345,7 +365,8 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
         finish.step(f"export choice of {FIXED_NAME} and {BASE_NAME} "
                     f"({cfg.export_select_episodes} episodes per direction per walker)")
     fixed_online, variant_online, choices = _strict_exports(
-        cfg, base_specs, variant_specs, (base_online, fixed_online), (variant_online, fixed_head))
+        cfg, base_specs, variant_specs, (base_online, fixed_online, slow_online),
+        (variant_online, fixed_head))
 
     # Export: fixed first, then the variants (the published zoo's order).
     all_online = jax.tree.map(lambda f, v: np.concatenate([f[None], v]), fixed_online,

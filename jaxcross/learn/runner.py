@@ -141,6 +141,7 @@ def run_phase(
     selections: int = 8,
     start_is_fallback: bool | Sequence[bool] = False,
     learner: trainer.Learner = trainer.PER_MODEL,
+    net_names: Sequence[str | None] | None = None,
 ):
     """Train stacked ``models`` for ``cfg.iterations``; returns the trained models and, per
     model, the weights to keep.
@@ -158,7 +159,9 @@ def run_phase(
     snapshot is safe and they are, so a fine-tuned model is a copy of its start only where
     fine-tuning never gave a safe one and the start is safe (``start_is_fallback`` per model:
     only those). Every selection is logged, one row per model, to
-    ``run_dir/selections.jsonl``. Without ``select`` the final weights are kept.
+    ``run_dir/selections.jsonl``, named ``net_names`` where the nets ``learner.nets`` gives
+    are not the models (None: a padding net, not logged; default ``model_names``). Without
+    ``select`` the final weights are kept.
     """
     mesh = sharding.model_mesh()
     chunks = max(1, cfg.iterations // cfg.chunk_iterations)
@@ -191,7 +194,8 @@ def run_phase(
             with open(selections_path, "a") as log:
                 log.writelines(json.dumps({"phase": name, "model": model, "chunk": chunk,
                                            **{k: _json_value(v[i]) for k, v in rows.items()}})
-                               + "\n" for i, model in enumerate(model_names))
+                               + "\n" for i, model in enumerate(net_names or model_names)
+                               if model is not None)
         return carry
 
     fallback = np.broadcast_to(np.asarray(start_is_fallback, bool), (count,))

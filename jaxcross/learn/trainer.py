@@ -59,6 +59,7 @@ class ModelState:
     online: dict
     target: dict
     average: dict  # what is scored, kept and exported (``moving_average``)
+    slow: dict  # a second, slower average (``cfg.slow_average_iterations``; 0: the online weights)
     opt_state: optax.OptState
     buffer: Buffer
     env_state: EnvState
@@ -102,6 +103,7 @@ def init_model(key: jax.Array, params: EnvParams, cfg: LearnerConfig, online=Non
         online=online,
         target=online,
         average=online,
+        slow=online,
         opt_state=make_optimizer(cfg).init(online),
         buffer=buffer,
         env_state=env_state,
@@ -132,11 +134,21 @@ def moving_average(average: dict, online: dict, cfg: LearnerConfig, fixed=False)
     # where one of the two constants asks for them.
     step = (1.0 / shaped_n if fixed_n == shaped_n
             else jnp.where(fixed, 1.0 / max(fixed_n, 1), 1.0 / max(shaped_n, 1)))
-    averaged = jax.tree.map(lambda a, o: a + step * (o - a), average, online)
+    averaged = _ema_step(average, online, step)
     if shaped_n > 1 and fixed_n > 1:
         return averaged
     plain = jnp.asarray(fixed) if fixed_n <= 1 else ~jnp.asarray(fixed)
     return jax.tree.map(lambda a, o: jnp.where(plain, o, a), averaged, online)
+
+
+def exponential_average(average: dict, online: dict, iterations: int) -> dict:
+    """One step of an exponential moving average with a time constant of ``iterations``
+    (static); the online weights themselves at 0 or 1."""
+    return online if iterations <= 1 else _ema_step(average, online, 1.0 / iterations)
+
+
+def _ema_step(average: dict, online: dict, step) -> dict:
+    return jax.tree.map(lambda a, o: a + step * (o - a), average, online)
 
 
 def epsilon_at(cfg: LearnerConfig, iteration) -> jax.Array:
@@ -259,6 +271,7 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     return ModelState(
         online=done_learning.online, target=done_learning.target,
         average=moving_average(model.average, done_learning.online, cfg, fixed=~params.shaped),
+        slow=exponential_average(model.slow, done_learning.online, cfg.slow_average_iterations),
         opt_state=done_learning.opt_state, buffer=buffer, env_state=env_state,
         obs=obs, episode_return=jnp.where(done, 0.0, ep_return),
         hold_action=hold_action, hold_left=jnp.where(done, 0, hold_left), key=key,
