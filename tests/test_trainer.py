@@ -388,6 +388,17 @@ def test_phase_1_keeps_a_slower_average_of_the_base_and_old_runs_do_not(tmp_path
     (tmp_path / "config.json").write_text(json.dumps(saved))
     old = load_config(tmp_path / "config.json")
     assert old.linear_average_iterations == old.base_learner.slow_average_iterations == 0
+    # Without it, a model carries no second average, so its checkpoints hold none: a run
+    # saved before the setting still finds every leaf it wrote when it resumes.
+    tiny = dict(buffer_size=64, envs_per_model=4)
+    key, params = jax.random.key(0), make_params("paper")
+    none = trainer.init_model(key, params, trainer.LearnerConfig(**tiny))
+    assert none.slow is None
+    assert not any("slow" in jax.tree_util.keystr(p)
+                   for p, _ in jax.tree_util.tree_flatten_with_path(none)[0])
+    both = trainer.init_model(key, params, trainer.LearnerConfig(**tiny,
+                                                                 slow_average_iterations=10))
+    assert all(jax.tree.leaves(jax.tree.map(np.array_equal, both.slow, both.online)))
 
 
 @pytest.mark.xdist_group(SMALL_ZOO_GROUP)

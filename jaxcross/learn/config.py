@@ -71,7 +71,7 @@ class LearnerConfig:
     None = ``average_iterations``)."""
     slow_average_iterations: int = 0
     """The time constant of every model's second weight average (``ModelState.slow``; phase 1's
-    per-model learner only; 0 or 1 = the online weights)."""
+    per-model learner only; 0 = none)."""
     reward_scale: float = 0.01
     reward_floor: float = -4_000.0
     """−∞ (the reference collision) is replaced by this, before scaling."""

@@ -59,7 +59,7 @@ class ModelState:
     online: dict
     target: dict
     average: dict  # what is scored, kept and exported (``moving_average``)
-    slow: dict  # a second, slower average (``cfg.slow_average_iterations``; 0: the online weights)
+    slow: dict | None  # a second, slower average (``cfg.slow_average_iterations``; 0: None)
     opt_state: optax.OptState
     buffer: Buffer
     env_state: EnvState
@@ -103,7 +103,8 @@ def init_model(key: jax.Array, params: EnvParams, cfg: LearnerConfig, online=Non
         online=online,
         target=online,
         average=online,
-        slow=online,
+        # None without a second average, so a run's checkpoints hold it only when it has one
+        slow=online if cfg.slow_average_iterations > 0 else None,
         opt_state=make_optimizer(cfg).init(online),
         buffer=buffer,
         env_state=env_state,
@@ -271,7 +272,8 @@ def _iteration(model: ModelState, params: EnvParams, cfg: LearnerConfig) -> Mode
     return ModelState(
         online=done_learning.online, target=done_learning.target,
         average=moving_average(model.average, done_learning.online, cfg, fixed=~params.shaped),
-        slow=exponential_average(model.slow, done_learning.online, cfg.slow_average_iterations),
+        slow=(None if model.slow is None else
+              exponential_average(model.slow, done_learning.online, cfg.slow_average_iterations)),
         opt_state=done_learning.opt_state, buffer=buffer, env_state=env_state,
         obs=obs, episode_return=jnp.where(done, 0.0, ep_return),
         hold_action=hold_action, hold_left=jnp.where(done, 0, hold_left), key=key,
