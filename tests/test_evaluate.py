@@ -4,6 +4,7 @@ darting pedestrian and the pedestrian suite."""
 
 from __future__ import annotations
 
+import functools
 import subprocess
 import sys
 from pathlib import Path
@@ -294,8 +295,9 @@ def test_behaviour_counts_match_an_independent_rollout(shared_data):
     params = stack_params([make_params("paper", (0, 0, 0), r, pedestrian="mixture")
                            for r in ("fixed", "shaped", "shaped")])
     seed, episodes = 3, 5
+    # three lanes for ten episodes: most episodes start in a lane another one ended in
     acc = ev.rollout_layers(layers, shift, scale, params, episodes=episodes, seed=seed,
-                            models_per_batch=2)
+                            models_per_batch=2, lanes=3)
     spawn, steps = ev.episode_tables(seed, episodes)
     compared = 0
     for k in range(len(names)):
@@ -308,6 +310,26 @@ def test_behaviour_counts_match_an_independent_rollout(shared_data):
             np.testing.assert_allclose(acc[key][k][sure], want[sure], rtol=1e-5, atol=1e-5,
                                        err_msg=f"{names[k]}: {key}")
     assert compared >= 8  # of 30 (long episodes of these models often meet a near-tie)
+
+
+def test_a_pool_of_few_lanes_plays_every_episode_as_all_at_once(shared_data):
+    """However many lanes the pool has (a few, fewer than the episodes, all of them), every
+    episode's accumulators are bit for bit the same: a lane that takes a new episode starts it
+    fresh, and an episode that ends is recorded once, in its own row. (A single lane is left
+    out: one row takes XLA's matrix-vector product, whose float32 rounding differs from the
+    matrix product's and can flip a near-tie of Q-values, as any batch size of one would.)"""
+    names = ["fixed", "1.0_1.0_1.0"]
+    layers, shift, scale = _published_policies(shared_data, names)
+    params = stack_params([make_params("paper", (0, 0, 0), r, pedestrian="mixture")
+                           for r in ("fixed", "shaped")])
+    play = functools.partial(ev.rollout_layers, layers, shift, scale, params, episodes=12,
+                             seed=5, models_per_batch=2)
+    whole = play(lanes=24)
+    assert whole["steps"].shape == (2, 2, 12) and (whole["steps"] > 0).all()
+    for lanes in (2, 3, 5, 23):
+        for key, want in whole.items():
+            np.testing.assert_array_equal(play(lanes=lanes)[key], want, err_msg=f"{lanes}: {key}")
+    assert ev.pool_lanes(1000) == 250 and ev.pool_lanes(10) == 64
 
 
 def test_behaviour_metrics_of_a_zigzag_driver():

@@ -106,79 +106,116 @@ class Episode(NamedTuple):
     acc: dict  # the per-episode accumulators (``_initial_acc``)
 
 
+REFILL_EVERY = 8
+"""Steps between the pool's refills (``_rollout``): a lane whose episode ended idles until the
+next refill, and each refill draws every lane's fresh episode, so refilling every step would
+double the work of a step."""
+
+
 def _rollout(act: Callable, params: EnvParams, spawn, steps, horizon: int,
-             variant_reward: Callable | None = None, variants=None, plans=None):
+             variant_reward: Callable | None = None, variants=None, lanes: int | None = None):
     """One driver on every episode of both directions; per-episode accumulators with leading
-    axes [2, episodes]. ``act(play, plan)`` gives the action of each step from the episode's
-    carry and its row of ``plans`` [2, episodes, ...] (None: no plans). ``variant_reward(
-    variants, terms, collision=, offroad=, goal=, direction=)`` (a static function) adds each
-    step's reward under every variant of ``variants`` to ``variant_returns`` [2, episodes, V]."""
+    axes [2, episodes]. ``act(play, episode)`` gives the action of each step from the episode's
+    carry and its flat index (direction · episodes + episode). ``variant_reward(variants,
+    terms, collision=, offroad=, goal=, direction=)`` (a static function) adds each step's
+    reward under every variant of ``variants`` to ``variant_returns`` [2, episodes, V].
+
+    The episodes run in a pool of ``lanes`` (default: all of them at once): every
+    ``REFILL_EVERY`` steps, each lane whose episode ended records it and starts the next
+    episode not yet played. A batch of episodes in lockstep runs as long as its longest one
+    (a time-out, 581 steps, against a mean of about 200), so a pool smaller than the episodes
+    plays the same episodes, each exactly as alone, in fewer lane-steps."""
     n_variants = None
     if variant_reward is not None:
         n_variants = jax.tree.leaves(variants)[0].shape[0]
-    if plans is None:
-        plans = jnp.zeros(spawn.shape[:2], jnp.int32)
+    episodes = spawn.shape[1]
+    total = 2 * episodes
+    spawn_flat = spawn.reshape(total, *spawn.shape[2:])
+    steps_flat = steps.reshape(total, *steps.shape[2:])
+    lanes = total if lanes is None else max(1, min(lanes, total))
 
-    def run(direction, spawn_draws, step_draws, plan):
-        state = initial_state_with_draws(direction, spawn_draws, params)
-        dtype = state.ped.dtype
+    def begin(index) -> Episode:
+        state = initial_state_with_draws(index // episodes, spawn_flat[index], params)
+        return Episode(rollout.start(state), _initial_acc(state.ped.dtype, n_variants))
 
-        def body(episode: Episode) -> Episode:
-            play, acc = episode.play, episode.acc
-            action = act(play, plan)
-            step = rollout.play_step(play, action, step_draws[play.t], params)
-            state, walked, state2, info, live = (step.before, step.walked, step.after.state,
-                                                 step.info, step.live)
-            taken = info["action"]
-            move = jnp.asarray(ACTION_MOVES)[taken]
-            moving = taken != NOOP
-            turned = (1.0 - info["steering_term"]) * jnp.pi
-            both_moving = moving & jnp.any(state.last_move != 0)
-            heading = taken % 8
-            changed = moving & (acc["last_direction"] >= 0) & (heading != acc["last_direction"])
-            met = state.ped_present & (rect_gap(state.car, state.ped) <= ENCOUNTER_PX)
-            gap = jnp.where(state.ped_present, rect_gap(state2.car, walked.ped), jnp.inf)
-            dash = live & walked.go & ~state.ped_go
-            count = lambda x: live & x  # noqa: E731
-            new = {
-                "return": acc["return"] + jnp.where(live, step.reward, 0.0),
-                "steps": acc["steps"] + live,
-                "goal": acc["goal"] | count(info["goal"]),
-                "collision": acc["collision"] | count(info["collision"]),
-                # a time-out ends the episode (truncated, or terminated in reference)
-                "timeout": acc["timeout"] | count(info["timeout"] & ~info["goal"]
-                                                  & ~info["collision"]),
-                "speed": acc["speed"] + jnp.where(live, jnp.max(jnp.abs(move)), 0),
-                "turn": acc["turn"] + jnp.where(live & both_moving, turned, 0.0),
-                "turns": acc["turns"] + count(both_moving),
-                "stopped": acc["stopped"] + count(~moving),
-                "encounter": acc["encounter"] + count(met),
-                "encounter_stopped": acc["encounter_stopped"] + count(met & ~moving),
-                "encounter_speed": acc["encounter_speed"] + jnp.where(
-                    live & met, jnp.max(jnp.abs(move)), 0),
-                "min_gap": jnp.where(live, jnp.minimum(acc["min_gap"], gap), acc["min_gap"]),
-                "direction_changes": acc["direction_changes"] + count(changed),
-                "last_direction": jnp.where(live & moving, heading, acc["last_direction"]),
-                "dash": acc["dash"] | dash,
-                "dash_car": jnp.where(dash, state.car, acc["dash_car"]),
-                "dash_ped": jnp.where(dash, state.ped, acc["dash_ped"]),
-                "dash_time": jnp.where(dash, state.time, acc["dash_time"]),
-            }
-            if variant_reward is not None:
-                terms = (info["speed_term"], info["position_term"], info["steering_term"])
-                per_variant = variant_reward(variants, terms, collision=info["collision"],
-                                             offroad=info["offroad"], goal=info["goal"],
-                                             direction=state.direction)
-                new["variant_returns"] = acc["variant_returns"] + jnp.where(
-                    live, per_variant, 0.0)
-            return Episode(step.after, new)
+    def body(episode: Episode, index) -> Episode:
+        play, acc = episode.play, episode.acc
+        action = act(play, index)
+        draws = steps_flat[index, jnp.minimum(play.t, steps_flat.shape[1] - 1)]
+        step = rollout.play_step(play, action, draws, params, stop=play.t >= horizon)
+        state, walked, state2, info, live = (step.before, step.walked, step.after.state,
+                                             step.info, step.live)
+        taken = info["action"]
+        move = jnp.asarray(ACTION_MOVES)[taken]
+        moving = taken != NOOP
+        turned = (1.0 - info["steering_term"]) * jnp.pi
+        both_moving = moving & jnp.any(state.last_move != 0)
+        heading = taken % 8
+        changed = moving & (acc["last_direction"] >= 0) & (heading != acc["last_direction"])
+        met = state.ped_present & (rect_gap(state.car, state.ped) <= ENCOUNTER_PX)
+        gap = jnp.where(state.ped_present, rect_gap(state2.car, walked.ped), jnp.inf)
+        dash = live & walked.go & ~state.ped_go
+        count = lambda x: live & x  # noqa: E731
+        new = {
+            "return": acc["return"] + jnp.where(live, step.reward, 0.0),
+            "steps": acc["steps"] + live,
+            "goal": acc["goal"] | count(info["goal"]),
+            "collision": acc["collision"] | count(info["collision"]),
+            # a time-out ends the episode (truncated, or terminated in reference)
+            "timeout": acc["timeout"] | count(info["timeout"] & ~info["goal"]
+                                              & ~info["collision"]),
+            "speed": acc["speed"] + jnp.where(live, jnp.max(jnp.abs(move)), 0),
+            "turn": acc["turn"] + jnp.where(live & both_moving, turned, 0.0),
+            "turns": acc["turns"] + count(both_moving),
+            "stopped": acc["stopped"] + count(~moving),
+            "encounter": acc["encounter"] + count(met),
+            "encounter_stopped": acc["encounter_stopped"] + count(met & ~moving),
+            "encounter_speed": acc["encounter_speed"] + jnp.where(
+                live & met, jnp.max(jnp.abs(move)), 0),
+            "min_gap": jnp.where(live, jnp.minimum(acc["min_gap"], gap), acc["min_gap"]),
+            "direction_changes": acc["direction_changes"] + count(changed),
+            "last_direction": jnp.where(live & moving, heading, acc["last_direction"]),
+            "dash": acc["dash"] | dash,
+            "dash_car": jnp.where(dash, state.car, acc["dash_car"]),
+            "dash_ped": jnp.where(dash, state.ped, acc["dash_ped"]),
+            "dash_time": jnp.where(dash, state.time, acc["dash_time"]),
+        }
+        if variant_reward is not None:
+            terms = (info["speed_term"], info["position_term"], info["steering_term"])
+            per_variant = variant_reward(variants, terms, collision=info["collision"],
+                                         offroad=info["offroad"], goal=info["goal"],
+                                         direction=state.direction)
+            new["variant_returns"] = acc["variant_returns"] + jnp.where(
+                live, per_variant, 0.0)
+        return Episode(step.after, new)
 
-        running = lambda e: (e.play.t < horizon) & ~e.play.done  # noqa: E731
-        start = Episode(rollout.start(state), _initial_acc(dtype, n_variants))
-        return jax.lax.while_loop(running, body, start).acc
+    class Pool(NamedTuple):
+        lane: Episode  # [lanes] the episode each lane plays
+        index: jax.Array  # int32[lanes] its flat index
+        active: jax.Array  # bool[lanes] the lane still plays an episode not yet recorded
+        next: jax.Array  # int32: the first episode no lane has started
+        out: dict  # [total] every episode's accumulators, written when it ends
 
-    per_episode = jax.vmap(run, in_axes=(None, 0, 0, 0))
-    return jax.vmap(per_episode)(jnp.arange(2), spawn, steps, plans)
+    def refill(pool: Pool) -> Pool:
+        lane = jax.lax.fori_loop(0, REFILL_EVERY, lambda _, e: jax.vmap(body)(e, pool.index),
+                                 pool.lane)
+        ended = pool.active & (lane.play.done | (lane.play.t >= horizon))
+        slot = jnp.where(ended, pool.index, total)  # out of range: dropped
+        out = jax.tree.map(lambda o, a: o.at[slot].set(a, mode="drop"), pool.out, lane.acc)
+        after = pool.next + jnp.cumsum(ended) - 1
+        start = ended & (after < total)
+        index = jnp.where(start, after, pool.index)
+        fresh = jax.vmap(begin)(index)
+        pick = lambda f, c: jnp.where(start.reshape(-1, *([1] * (f.ndim - 1))), f, c)  # noqa: E731
+        return Pool(jax.tree.map(pick, fresh, lane), index, jnp.where(ended, start, pool.active),
+                    pool.next + jnp.sum(ended, dtype=jnp.int32), out)
+
+    first = jnp.arange(lanes, dtype=jnp.int32)
+    lane = jax.vmap(begin)(first)
+    out = jax.tree.map(lambda x: jnp.broadcast_to(x[:1], (total, *x.shape[1:])), lane.acc)
+    pool = Pool(lane, first, jnp.ones(lanes, bool), jnp.asarray(lanes, jnp.int32), out)
+    done = jax.lax.while_loop(lambda p: jnp.any(p.active), refill, pool).out
+    return jax.tree.map(lambda x: x.reshape(2, episodes, *x.shape[1:]), done)
 
 
 def greedy(layers, shift, scale) -> Callable:
@@ -186,18 +223,19 @@ def greedy(layers, shift, scale) -> Callable:
     return lambda play, _: rollout.greedy_action(layers, shift, scale, play.obs)
 
 
-def planned(play: rollout.Play, plan: jax.Array) -> jax.Array:
-    """``_rollout``'s driver for fixed action sequences (``plans`` [2, episodes, horizon])."""
-    return plan[jnp.minimum(play.t, plan.shape[0] - 1)]
+def planned(plans: jax.Array) -> Callable:
+    """``_rollout``'s driver for fixed action sequences ``plans`` [2, episodes, horizon]."""
+    flat = plans.reshape(-1, plans.shape[-1])
+    return lambda play, index: flat[index, jnp.minimum(play.t, flat.shape[1] - 1)]
 
 
-@functools.partial(jax.jit, static_argnames=("horizon", "variant_reward"))
+@functools.partial(jax.jit, static_argnames=("horizon", "variant_reward", "lanes"))
 def _evaluate_batch(layers, shift, scale, params, spawn, steps, horizon: int,
-                    variant_reward=None, variants=None):
-    """One compiled program per (batch shapes, horizon, variant reward): reused by every call,
-    whichever pedestrian the params carry."""
+                    variant_reward=None, variants=None, lanes=None):
+    """One compiled program per (batch shapes, horizon, variant reward, lanes): reused by every
+    call, whichever pedestrian the params carry."""
     rollout = lambda ls, p: _rollout(greedy(ls, shift, scale), p, spawn, steps,  # noqa: E731
-                                     horizon, variant_reward, variants)
+                                     horizon, variant_reward, variants, lanes)
     return jax.vmap(rollout)(layers, params)
 
 
@@ -206,8 +244,8 @@ def rollout_plans(plans, params: EnvParams, spawn, steps, variant_reward=None, v
     """Per-episode accumulators [2, episodes] of fixed action sequences ``plans`` [2, episodes,
     horizon] driven in ``params`` (one model's) on the draw tables ``spawn``, ``steps``
     (``episode_tables``): what the evaluation records of a greedy model, for any driver."""
-    return _rollout(planned, params, spawn, steps, plans.shape[-1], variant_reward, variants,
-                    plans)
+    return _rollout(planned(plans), params, spawn, steps, plans.shape[-1], variant_reward,
+                    variants)
 
 
 def _pad_rows(x, *, start: int, stop: int, size: int):
@@ -219,11 +257,13 @@ def _pad_rows(x, *, start: int, stop: int, size: int):
 
 def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1000,
                    seed: int = 0, horizon: int = HORIZON, models_per_batch: int = 16,
-                   variant_reward: Callable | None = None, variants=None) -> dict:
+                   variant_reward: Callable | None = None, variants=None,
+                   lanes: int | None = None) -> dict:
     """Per-episode accumulators of stacked models (every array with a leading model axis)
     played greedily in stacked ``params``: numpy arrays [models, 2, episodes, ...]. Models go
     through in batches (rounded to a multiple of the device count, the model axis sharded
-    across devices) to bound memory."""
+    across devices) to bound memory; each model's episodes in a pool of ``lanes``
+    (``_rollout``; default ``pool_lanes``)."""
     mesh = model_mesh()
     devices = mesh.devices.size
     size = -(-models_per_batch // devices) * devices
@@ -239,9 +279,18 @@ def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1
         batch_layers = shard_models([(take(w), take(b)) for w, b in layers], mesh)
         batch_params = shard_models(jax.tree.map(take, params), mesh)
         acc = gather(_evaluate_batch(batch_layers, shift, scale, batch_params, spawn, steps,
-                                     horizon, variant_reward, variants))
+                                     horizon, variant_reward, variants,
+                                     pool_lanes(episodes) if lanes is None else lanes))
         parts.append(jax.tree.map(lambda x, k=stop - start: np.asarray(x[:k]), acc))
     return jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
+
+
+def pool_lanes(episodes: int) -> int:
+    """The pool's lanes for ``episodes`` per direction: an eighth of both directions' episodes,
+    at least 64. Fewer lanes idle less on episodes that ended but take more sequential steps;
+    16 models × 1,000 episodes per direction took 3.2 s at an eighth against 3.5 s at a
+    quarter, 3.4 s at a sixteenth and 7.7 s all at once (refills every 8 steps; 4.0 s at 16)."""
+    return max(64, 2 * episodes // 8)
 
 
 def _ratio(num, den) -> float:
