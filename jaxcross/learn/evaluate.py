@@ -112,6 +112,66 @@ next refill, and each refill draws every lane's fresh episode, so refilling ever
 double the work of a step."""
 
 
+def _record(acc: dict, step: rollout.Step, variant_reward: Callable | None, variants) -> dict:
+    """The per-episode accumulators (``_initial_acc``) after one ``rollout.play_step``: each
+    counts only a live step (a held, ended episode adds nothing)."""
+    state, walked, state2, info, live = (step.before, step.walked, step.after.state,
+                                         step.info, step.live)
+    taken = info["action"]
+    move = jnp.asarray(ACTION_MOVES)[taken]
+    moving = taken != NOOP
+    turned = (1.0 - info["steering_term"]) * jnp.pi
+    both_moving = moving & jnp.any(state.last_move != 0)
+    heading = taken % 8
+    changed = moving & (acc["last_direction"] >= 0) & (heading != acc["last_direction"])
+    met = state.ped_present & (rect_gap(state.car, state.ped) <= ENCOUNTER_PX)
+    gap = jnp.where(state.ped_present, rect_gap(state2.car, walked.ped), jnp.inf)
+    dash = live & walked.go & ~state.ped_go
+    count = lambda x: live & x  # noqa: E731
+    new = {
+        "return": acc["return"] + jnp.where(live, step.reward, 0.0),
+        "steps": acc["steps"] + live,
+        "goal": acc["goal"] | count(info["goal"]),
+        "collision": acc["collision"] | count(info["collision"]),
+        # a time-out ends the episode (truncated, or terminated in reference)
+        "timeout": acc["timeout"] | count(info["timeout"] & ~info["goal"]
+                                          & ~info["collision"]),
+        "speed": acc["speed"] + jnp.where(live, jnp.max(jnp.abs(move)), 0),
+        "turn": acc["turn"] + jnp.where(live & both_moving, turned, 0.0),
+        "turns": acc["turns"] + count(both_moving),
+        "stopped": acc["stopped"] + count(~moving),
+        "encounter": acc["encounter"] + count(met),
+        "encounter_stopped": acc["encounter_stopped"] + count(met & ~moving),
+        "encounter_speed": acc["encounter_speed"] + jnp.where(
+            live & met, jnp.max(jnp.abs(move)), 0),
+        "min_gap": jnp.where(live, jnp.minimum(acc["min_gap"], gap), acc["min_gap"]),
+        "direction_changes": acc["direction_changes"] + count(changed),
+        "last_direction": jnp.where(live & moving, heading, acc["last_direction"]),
+        "dash": acc["dash"] | dash,
+        "dash_car": jnp.where(dash, state.car, acc["dash_car"]),
+        "dash_ped": jnp.where(dash, state.ped, acc["dash_ped"]),
+        "dash_time": jnp.where(dash, state.time, acc["dash_time"]),
+    }
+    if variant_reward is not None:
+        terms = (info["speed_term"], info["position_term"], info["steering_term"])
+        per_variant = variant_reward(variants, terms, collision=info["collision"],
+                                     offroad=info["offroad"], goal=info["goal"],
+                                     direction=state.direction)
+        new["variant_returns"] = acc["variant_returns"] + jnp.where(
+            live, per_variant, 0.0)
+    return new
+
+
+class Pool(NamedTuple):
+    """The carry of ``_rollout``'s pool of lanes."""
+
+    lane: Episode  # [lanes] the episode each lane plays
+    index: jax.Array  # int32[lanes] its flat index
+    active: jax.Array  # bool[lanes] the lane still plays an episode not yet recorded
+    next: jax.Array  # int32: the first episode no lane has started
+    out: dict  # [total] every episode's accumulators, written when it ends
+
+
 def _rollout(act: Callable, params: EnvParams, spawn, steps, horizon: int,
              variant_reward: Callable | None = None, variants=None, lanes: int | None = None):
     """One driver on every episode of both directions; per-episode accumulators with leading
@@ -139,62 +199,10 @@ def _rollout(act: Callable, params: EnvParams, spawn, steps, horizon: int,
         return Episode(rollout.start(state), _initial_acc(state.ped.dtype, n_variants))
 
     def body(episode: Episode, index) -> Episode:
-        play, acc = episode.play, episode.acc
-        action = act(play, index)
+        play = episode.play
         draws = steps_flat[index, jnp.minimum(play.t, steps_flat.shape[1] - 1)]
-        step = rollout.play_step(play, action, draws, params, stop=play.t >= horizon)
-        state, walked, state2, info, live = (step.before, step.walked, step.after.state,
-                                             step.info, step.live)
-        taken = info["action"]
-        move = jnp.asarray(ACTION_MOVES)[taken]
-        moving = taken != NOOP
-        turned = (1.0 - info["steering_term"]) * jnp.pi
-        both_moving = moving & jnp.any(state.last_move != 0)
-        heading = taken % 8
-        changed = moving & (acc["last_direction"] >= 0) & (heading != acc["last_direction"])
-        met = state.ped_present & (rect_gap(state.car, state.ped) <= ENCOUNTER_PX)
-        gap = jnp.where(state.ped_present, rect_gap(state2.car, walked.ped), jnp.inf)
-        dash = live & walked.go & ~state.ped_go
-        count = lambda x: live & x  # noqa: E731
-        new = {
-            "return": acc["return"] + jnp.where(live, step.reward, 0.0),
-            "steps": acc["steps"] + live,
-            "goal": acc["goal"] | count(info["goal"]),
-            "collision": acc["collision"] | count(info["collision"]),
-            # a time-out ends the episode (truncated, or terminated in reference)
-            "timeout": acc["timeout"] | count(info["timeout"] & ~info["goal"]
-                                              & ~info["collision"]),
-            "speed": acc["speed"] + jnp.where(live, jnp.max(jnp.abs(move)), 0),
-            "turn": acc["turn"] + jnp.where(live & both_moving, turned, 0.0),
-            "turns": acc["turns"] + count(both_moving),
-            "stopped": acc["stopped"] + count(~moving),
-            "encounter": acc["encounter"] + count(met),
-            "encounter_stopped": acc["encounter_stopped"] + count(met & ~moving),
-            "encounter_speed": acc["encounter_speed"] + jnp.where(
-                live & met, jnp.max(jnp.abs(move)), 0),
-            "min_gap": jnp.where(live, jnp.minimum(acc["min_gap"], gap), acc["min_gap"]),
-            "direction_changes": acc["direction_changes"] + count(changed),
-            "last_direction": jnp.where(live & moving, heading, acc["last_direction"]),
-            "dash": acc["dash"] | dash,
-            "dash_car": jnp.where(dash, state.car, acc["dash_car"]),
-            "dash_ped": jnp.where(dash, state.ped, acc["dash_ped"]),
-            "dash_time": jnp.where(dash, state.time, acc["dash_time"]),
-        }
-        if variant_reward is not None:
-            terms = (info["speed_term"], info["position_term"], info["steering_term"])
-            per_variant = variant_reward(variants, terms, collision=info["collision"],
-                                         offroad=info["offroad"], goal=info["goal"],
-                                         direction=state.direction)
-            new["variant_returns"] = acc["variant_returns"] + jnp.where(
-                live, per_variant, 0.0)
-        return Episode(step.after, new)
-
-    class Pool(NamedTuple):
-        lane: Episode  # [lanes] the episode each lane plays
-        index: jax.Array  # int32[lanes] its flat index
-        active: jax.Array  # bool[lanes] the lane still plays an episode not yet recorded
-        next: jax.Array  # int32: the first episode no lane has started
-        out: dict  # [total] every episode's accumulators, written when it ends
+        step = rollout.play_step(play, act(play, index), draws, params, stop=play.t >= horizon)
+        return Episode(step.after, _record(episode.acc, step, variant_reward, variants))
 
     def refill(pool: Pool) -> Pool:
         lane = jax.lax.fori_loop(0, REFILL_EVERY, lambda _, e: jax.vmap(body)(e, pool.index),
