@@ -180,7 +180,7 @@ def _rollout(act: Callable, params: EnvParams, spawn, steps, horizon: int,
     terms, collision=, offroad=, goal=, direction=)`` (a static function) adds each step's
     reward under every variant of ``variants`` to ``variant_returns`` [2, episodes, V].
 
-    The episodes run in a pool of ``lanes`` (default: all of them at once): every
+    The episodes run in a pool of ``lanes`` (default ``pool_lanes``): every
     ``REFILL_EVERY`` steps, each lane whose episode ended records it and starts the next
     episode not yet played. A batch of episodes in lockstep runs as long as its longest one
     (a time-out, 581 steps, against a mean of about 200), so a pool smaller than the episodes
@@ -192,7 +192,7 @@ def _rollout(act: Callable, params: EnvParams, spawn, steps, horizon: int,
     total = 2 * episodes
     spawn_flat = spawn.reshape(total, *spawn.shape[2:])
     steps_flat = steps.reshape(total, *steps.shape[2:])
-    lanes = total if lanes is None else max(1, min(lanes, total))
+    lanes = max(1, min(pool_lanes(episodes) if lanes is None else lanes, total))
 
     def begin(index) -> Episode:
         state = initial_state_with_draws(index // episodes, spawn_flat[index], params)
@@ -271,7 +271,7 @@ def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1
     played greedily in stacked ``params``: numpy arrays [models, 2, episodes, ...]. Models go
     through in batches (rounded to a multiple of the device count, the model axis sharded
     across devices) to bound memory; each model's episodes in a pool of ``lanes``
-    (``_rollout``; default ``pool_lanes``)."""
+    (``_rollout``)."""
     mesh = model_mesh()
     devices = mesh.devices.size
     size = -(-models_per_batch // devices) * devices
@@ -287,8 +287,7 @@ def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1
         batch_layers = shard_models([(take(w), take(b)) for w, b in layers], mesh)
         batch_params = shard_models(jax.tree.map(take, params), mesh)
         acc = gather(_evaluate_batch(batch_layers, shift, scale, batch_params, spawn, steps,
-                                     horizon, variant_reward, variants,
-                                     pool_lanes(episodes) if lanes is None else lanes))
+                                     horizon, variant_reward, variants, lanes))
         parts.append(jax.tree.map(lambda x, k=stop - start: np.asarray(x[:k]), acc))
     return jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
 

@@ -198,14 +198,17 @@ phase-1 model, the base's slower average (``1.0_1.0_1.0`` only, with
 SLOW_BASE = f"{BASE_NAME}#slow"  # phase 1's slower average of the base, in selections.jsonl
 
 
-def _phase_1_nets(slow: bool) -> trainer.Learner:
-    """Phase 1's learner: what it scores and keeps is every model's average, and with ``slow``
-    one net more, last, the base's slower average (the base is model 0)."""
+def _phase_1_nets(base_specs: list[ModelSpec], specs: list[ModelSpec], slow: bool):
+    """What phase 1 scores and keeps: its learner, the specs of those nets and their names in
+    ``selections.jsonl``. The nets are every model's average (``specs``, padded; padding not
+    logged), and with ``slow`` one more, last, the base's slower average (the base is model
+    0)."""
+    names = [s.name for s in base_specs] + [None] * (len(specs) - len(base_specs))
     if not slow:
-        return trainer.PER_MODEL
+        return trainer.PER_MODEL, specs, names
     both = lambda m: jax.tree.map(  # noqa: E731
         lambda a, w: jax.numpy.concatenate([a, w[:1]]), m.average, m.slow)
-    return trainer.PER_MODEL._replace(nets=both)
+    return trainer.PER_MODEL._replace(nets=both), [*specs, base_specs[0]], [*names, SLOW_BASE]
 
 
 def _better_fixed(cfg, from_scratch, head):
@@ -328,11 +331,10 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     models = sharding.build_sharded(lambda k, p: trainer.init_models(k, p, base_cfg),
                                    (_keys(cfg.seed, 1, specs), params), sharding.model_mesh())
     slow = cfg.linear_average_iterations > 0
-    nets = specs + base_specs[:1] * slow  # what phase 1 scores and keeps (_phase_1_nets)
-    names = [s.name for s in base_specs] + [None] * (len(specs) - len(base_specs))
+    learner, nets, names = _phase_1_nets(base_specs, specs, slow)
     _, kept = runner.run_phase("base", models, params, base_cfg,
                                model_names=[s.name for s in base_specs],
-                               net_names=names + [SLOW_BASE] * slow, learner=_phase_1_nets(slow),
+                               net_names=names, learner=learner,
                                select=_selector(cfg, _paper_share(_params(nets, cfg), cfg,
                                                                   cfg.select_paper_share)),
                                selections=cfg.base_selections or cfg.selections, **common)
