@@ -53,6 +53,12 @@ def test_masked_argmax_breaks_ties_to_the_lowest_valid_id_as_argmax_does():
         (2, NUM_ACTIONS), bool))), np.argmax(np.zeros((2, NUM_ACTIONS)), axis=-1))
 
 
+def test_masked_argmax_treats_a_nan_q_value_as_an_invalid_action():
+    q = jnp.zeros((2, NUM_ACTIONS)).at[0, 0].set(jnp.nan).at[1, 5].set(jnp.nan).at[1, 6].set(1.0)
+    mask = jnp.ones((2, NUM_ACTIONS), bool)
+    np.testing.assert_array_equal(np.asarray(_argmax(q, mask)), [1, 6])
+
+
 def _samples(epsilon, softmax, q, mask, n=20_000):
     keys = jax.random.split(jax.random.key(0), n)
     fn = jax.jit(jax.vmap(lambda k: dqn.explore(k, q, mask, epsilon, softmax)))

@@ -70,15 +70,17 @@ def init_network(key: jax.Array, hidden: Sequence[int]):
 
 def masked_argmax(q: jax.Array, mask: jax.Array) -> jax.Array:
     """The action id with the highest Q among valid actions (over the last axis), the lowest
-    such id on a tie, as ``jnp.argmax``. Written as a max, then the lowest id that reaches it:
-    two plain reductions, which XLA's CPU backend vectorises, where ``jnp.argmax``'s paired
-    (value, index) reduction took it 1.5 of a phase-2 group's 10.5 ms per iteration. (A NaN
-    Q-value, which training never produces, gives the last action rather than its own id.)"""
-    masked = jnp.where(mask, q, -jnp.inf)
-    ids = jnp.arange(q.shape[-1], dtype=jnp.int32)
-    first = jnp.min(jnp.where(masked == masked.max(axis=-1, keepdims=True), ids, q.shape[-1]),
-                    axis=-1)
-    return jnp.minimum(first, q.shape[-1] - 1)
+    such id on a tie, as ``jnp.argmax``. Written as a running comparison over the 25 actions,
+    elementwise on the other axes: XLA's CPU backend reduces a short minor axis slowly, and
+    over a phase-2 batch [256, 63, 25] this takes 0.43 ms where a max followed by the lowest
+    id reaching it took 1.5 ms and ``jnp.argmax``'s paired reduction more. A NaN Q-value,
+    which training never produces, counts as an invalid action."""
+    masked = jnp.where(mask & ~jnp.isnan(q), q, -jnp.inf)
+    best_q, best = masked[..., 0], jnp.zeros(masked.shape[:-1], jnp.int32)
+    for a in range(1, q.shape[-1]):
+        better = masked[..., a] > best_q
+        best_q, best = jnp.where(better, masked[..., a], best_q), jnp.where(better, a, best)
+    return best
 
 
 def masked_max(q: jax.Array, mask: jax.Array) -> jax.Array:
