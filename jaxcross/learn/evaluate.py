@@ -256,11 +256,12 @@ def rollout_plans(plans, params: EnvParams, spawn, steps, variant_reward=None, v
                     variants)
 
 
-def _pad_rows(x, *, start: int, stop: int, size: int):
-    """Rows start:stop of x, padded to ``size`` rows by repeating the last (one compile for
-    every batch of models)."""
-    rows = x[start:stop]
-    return jnp.concatenate([rows] + [x[stop - 1:stop]] * (size - (stop - start)))
+def _pad_rows(x, *, start: int, stop: int, size: int) -> np.ndarray:
+    """Rows start:stop of x, padded to ``size`` rows by repeating the last (one compile of the
+    evaluation for every batch of models), cut on the host: slicing a device array compiles a
+    program per shape and bound."""
+    x = np.asarray(x)
+    return np.concatenate([x[start:stop]] + [x[stop - 1:stop]] * (size - (stop - start)))
 
 
 def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1000,

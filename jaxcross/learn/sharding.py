@@ -33,7 +33,8 @@ def shard_models(tree, mesh: Mesh):
             return x  # placed already (build_sharded)
         if is_key(x):
             return jax.random.wrap_key_data(place(jax.random.key_data(x)))
-        return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+        host = np.asarray(x)  # slicing a device array would compile a program per shard
+        return jax.make_array_from_callback(x.shape, sharding, lambda index: host[index])
 
     return jax.tree.map(place, tree)
 
