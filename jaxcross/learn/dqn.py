@@ -70,10 +70,10 @@ def init_network(key: jax.Array, hidden: Sequence[int]):
 
 def masked_argmax(q: jax.Array, mask: jax.Array) -> jax.Array:
     """The action id with the highest Q among valid actions (over the last axis), the lowest
-    such id on a tie, as ``jnp.argmax``. Written as a running comparison over the 25 actions,
+    such id on a tie, as ``jnp.argmax``. Written as a running comparison over the actions,
     elementwise on the other axes: XLA's CPU backend reduces a short minor axis slowly, and
-    over a phase-2 batch [256, 63, 25] this takes 0.43 ms where a max followed by the lowest
-    id reaching it took 1.5 ms and ``jnp.argmax``'s paired reduction more. A NaN Q-value,
+    over a phase-2 batch [256, 63, 25] this takes 0.43 ms on one core where a max followed
+    by the lowest id reaching it took 1.5 ms and ``jnp.argmax``'s paired reduction more. A NaN Q-value,
     which training never produces, counts as an invalid action."""
     masked = jnp.where(mask & ~jnp.isnan(q), q, -jnp.inf)
     best_q, best = masked[..., 0], jnp.zeros(masked.shape[:-1], jnp.int32)
