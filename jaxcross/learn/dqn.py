@@ -73,8 +73,8 @@ def masked_argmax(q: jax.Array, mask: jax.Array) -> jax.Array:
     such id on a tie, as ``jnp.argmax``. Written as a running comparison over the actions,
     elementwise on the other axes: XLA's CPU backend reduces a short minor axis slowly, and
     over a phase-2 batch [256, 63, 25] this takes 0.43 ms on one core where a max followed
-    by the lowest id reaching it took 1.5 ms and ``jnp.argmax``'s paired reduction more. A NaN Q-value,
-    which training never produces, counts as an invalid action."""
+    by the lowest id reaching it took 1.5 ms and ``jnp.argmax``'s paired reduction more. A
+    NaN Q-value, which training never produces, counts as an invalid action."""
     masked = jnp.where(mask & ~jnp.isnan(q), q, -jnp.inf)
     best_q, best = masked[..., 0], jnp.zeros(masked.shape[:-1], jnp.int32)
     for a in range(1, q.shape[-1]):
