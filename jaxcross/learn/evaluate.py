@@ -256,11 +256,9 @@ def rollout_plans(plans, params: EnvParams, spawn, steps, variant_reward=None, v
                     variants)
 
 
-def _pad_rows(x, *, start: int, stop: int, size: int) -> np.ndarray:
-    """Rows start:stop of x, padded to ``size`` rows by repeating the last (one compile of the
-    evaluation for every batch of models), cut on the host: slicing a device array compiles a
-    program per shape and bound."""
-    x = np.asarray(x)
+def _pad_rows(x: np.ndarray, *, start: int, stop: int, size: int) -> np.ndarray:
+    """Rows start:stop of host array x, padded to ``size`` rows by repeating the last (one
+    compile of the evaluation for every batch of models)."""
     return np.concatenate([x[start:stop]] + [x[stop - 1:stop]] * (size - (stop - start)))
 
 
@@ -280,6 +278,9 @@ def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1
     # process-local device array cannot join a computation spanning several processes).
     spawn, steps = jax.device_get(episode_tables(seed, episodes, horizon))
     shift, scale = np.asarray(shift), np.asarray(scale)
+    # Batches are cut from host copies, made once: slicing a device array compiles a program
+    # per shape and bound.
+    layers, params = jax.device_get((layers, params))
     n = layers[0][0].shape[0]
     parts = []
     for start in range(0, n, size):
