@@ -23,7 +23,7 @@ rollout (``jaxcross.learn.evaluate.rollout_plans``), which gives:
   learned car's return is paired with the best drive found under its reward.
 
 The planner needs no safety margin, so this bounds what the rewards can make the cars show when
-nothing is uncertain; a learned zoo is compared with it in the README.
+nothing is uncertain; a learned zoo is compared with it in docs/measurements.md.
 """
 
 from __future__ import annotations

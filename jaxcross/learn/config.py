@@ -197,14 +197,14 @@ class TrainConfig:
     the base's, ``base.average_iterations``). Longer than the base's: over six phase-1 seeds,
     the fixed model's worst collision rate across the paper, sidesteps, pauses and mixture
     walkers fell from a mean of 1.82% to 1.13%, where a whole run with the base at 15,000 too
-    left fewer variants safe with sidestepping walkers (README, stop 27)."""
+    left fewer variants safe with sidestepping walkers (docs/measurements.md, stop 27)."""
     linear_average_iterations: int = 15_000
     """Phase 1: the base model also keeps a second, slower average of its weights with this time
     constant, in iterations (0 = none), selected like every model; its best snapshot is a third
     candidate of ``1.0_1.0_1.0``'s export choice (``export_select_episodes``), beside the base
     and its phase-2 head. Phase 2 still starts from the base's own average: a whole run with the
     base averaged over 15,000 iterations left fewer variants safe with sidestepping walkers,
-    while the linear reward's model was safer with it (README, stops 27 and 29)."""
+    while the linear reward's model was safer with it (docs/measurements.md, stops 27 and 29)."""
     finetune: FinetuneConfig = FinetuneConfig(iterations=40_000, envs=64, batch=256, updates=1,
                                               lr=2e-4, lr_end=2e-5, max_hold=100,
                                               random_starts=0.3, average_iterations=5_000)
@@ -246,7 +246,7 @@ class TrainConfig:
     a safe snapshot and kept phase 1's base, 20 of them among the 25 at a position exponent of
     3: copies of the base that no rating could tell apart (at 2%, on the same training: 20).
     Safety on the mixture is unchanged (all 125 within the 2% bar); against the paper's walker
-    alone, 81 variants meet it instead of 108 (README, stop 26)."""
+    alone, 81 variants meet it instead of 108 (docs/measurements.md, stop 26)."""
     selections: int = 6
     """Best-weights selections per phase (phase 1: unless ``base_selections``), evenly spaced,
     the last at the end."""
