@@ -6,7 +6,10 @@ the chunk statistics every chunk (a few numbers per model), and the online weigh
 model at each best-weights selection and at the end of a phase (26 KB per 14→64→64→25 net).
 Training itself, selection rollouts and evaluation run on each process's own shards. This
 times ``process_allgather`` of those payloads for a range of model counts, so the README's
-scaling table can say what grows with the zoo and what stays flat with the hosts.
+scaling table can say what grows with the zoo and what stays flat with the hosts; and, for two
+trees the runner gathers as they are (a chunk's 7 statistics of 128 models; a selection
+batch's 30 accumulators of 16 models × 2 × 192 episodes), ``process_allgather`` of the tree
+(one program per leaf) against ``sharding.gather`` (one program for the tree).
 
     python benchmarks/cluster_comm.py [--repeats 5]
 
@@ -50,11 +53,32 @@ def _worker(port: int, process_id: int, repeats: int) -> None:
             best = min(best, time.perf_counter() - t)
         return best
 
+    def tree_ms(gather, leaves: int, shape: tuple) -> float:
+        host = np.ones(shape, np.float32)
+        tree = [jax.make_array_from_callback(shape, sharding, lambda index: host[index])
+                for _ in range(leaves)]
+        gather(tree)  # compile and warm up
+        best = float("inf")
+        for _ in range(repeats):
+            t = time.perf_counter()
+            gather(tree)
+            best = min(best, time.perf_counter() - t)
+        return round(1e3 * best, 2)
+
+    from jaxcross.learn.sharding import gather
+
+    per_leaf = lambda tree: multihost_utils.process_allgather(tree, tiled=True)  # noqa: E731
+    trees = [{"what": what, "leaves": leaves, "shape": list(shape),
+              "per_leaf_ms": tree_ms(per_leaf, leaves, shape),
+              "one_program_ms": tree_ms(gather, leaves, shape)}
+             for what, leaves, shape in (("chunk statistics", 7, (128,)),
+                                         ("selection accumulators", 30, (16, 2, 192)))]
     rows = [{"models": m, "stats_ms": round(1e3 * seconds(m, STATS_FLOATS), 3),
              "weights_mb": round(m * NET_FLOATS * 4 / 1e6, 1),
              "weights_ms": round(1e3 * seconds(m, NET_FLOATS), 2)} for m in MODELS]
     if process_id == 0:
-        print(json.dumps({"processes": 2, "transport": "gloo over loopback", "rows": rows},
+        print(json.dumps({"processes": 2, "transport": "gloo over loopback", "rows": rows,
+                          "trees": trees},
                          indent=1))
 
 

@@ -327,8 +327,9 @@ def test_a_pool_of_few_lanes_plays_every_episode_as_all_at_once(shared_data):
     whole = play(lanes=24)
     assert whole["steps"].shape == (2, 2, 12) and (whole["steps"] > 0).all()
     for lanes in (2, 3, 5, 23):
+        pooled = play(lanes=lanes)
         for key, want in whole.items():
-            np.testing.assert_array_equal(play(lanes=lanes)[key], want, err_msg=f"{lanes}: {key}")
+            np.testing.assert_array_equal(pooled[key], want, err_msg=f"{lanes}: {key}")
     assert ev.pool_lanes(1000) == 250 and ev.pool_lanes(10) == 64
 
 

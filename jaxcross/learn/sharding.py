@@ -71,14 +71,32 @@ def gather(tree):
     this at the same point), the rest copied as ``jax.device_get`` does."""
     if jax.process_count() == 1:
         return jax.device_get(tree)
-    from jax.experimental import multihost_utils
+    leaves, treedef = jax.tree.flatten(tree)
+    spread = [i for i, x in enumerate(leaves)
+              if isinstance(x, jax.Array) and not x.is_fully_addressable]
+    out = [None if i in spread else jax.device_get(x) for i, x in enumerate(leaves)]
+    for i, x in zip(spread, _replicated([leaves[i] for i in spread]), strict=True):
+        out[i] = np.asarray(x)
+    return jax.tree.unflatten(treedef, out)
 
-    def one(x):
-        if isinstance(x, jax.Array) and not x.is_fully_addressable:
-            return np.asarray(multihost_utils.process_allgather(x, tiled=True))
-        return jax.device_get(x)
 
-    return jax.tree.map(one, tree)
+def _identity(*xs):
+    return xs
+
+
+def _replicated(arrays: list[jax.Array]) -> tuple:
+    """``arrays`` replicated on every device, all in one program: one collective launch for a
+    whole tree where ``multihost_utils.process_allgather`` launches one per leaf (a chunk's
+    statistics are 7 leaves, a selection's accumulators about 30 per batch of models; over
+    gloo each launch cost milliseconds)."""
+    if not all(isinstance(x.sharding, NamedSharding) for x in arrays):
+        from jax.experimental import multihost_utils  # a layout not of this module's making
+
+        return tuple(multihost_utils.process_allgather(list(arrays), tiled=True))
+    if not arrays:
+        return ()
+    whole = tuple(x.sharding.update(spec=PartitionSpec()) for x in arrays)
+    return jax.jit(_identity, out_shardings=whole)(*arrays)
 
 
 def pad_to_devices(n: int, devices: int) -> int:
