@@ -74,7 +74,8 @@ def gather(tree):
     leaves, treedef = jax.tree.flatten(tree)
     spread = [i for i, x in enumerate(leaves)
               if isinstance(x, jax.Array) and not x.is_fully_addressable]
-    out = [None if i in spread else jax.device_get(x) for i, x in enumerate(leaves)]
+    local = set(range(len(leaves))) - set(spread)
+    out = [jax.device_get(x) if i in local else None for i, x in enumerate(leaves)]
     for i, x in zip(spread, _replicated([leaves[i] for i in spread]), strict=True):
         out[i] = np.asarray(x)
     return jax.tree.unflatten(treedef, out)
@@ -89,12 +90,12 @@ def _replicated(arrays: list[jax.Array]) -> tuple:
     whole tree where ``multihost_utils.process_allgather`` launches one per leaf (a chunk's
     statistics are 7 leaves, a selection's accumulators about 30 per batch of models; over
     gloo each launch cost milliseconds)."""
+    if not arrays:
+        return ()
     if not all(isinstance(x.sharding, NamedSharding) for x in arrays):
         from jax.experimental import multihost_utils  # a layout not of this module's making
 
         return tuple(multihost_utils.process_allgather(list(arrays), tiled=True))
-    if not arrays:
-        return ()
     whole = tuple(x.sharding.update(spec=PartitionSpec()) for x in arrays)
     return jax.jit(_identity, out_shardings=whole)(*arrays)
 
