@@ -42,32 +42,26 @@ def _worker(port: int, process_id: int, repeats: int) -> None:
     mesh = Mesh(np.array(jax.devices()), ("model",))
     sharding = NamedSharding(mesh, PartitionSpec("model"))
 
-    def seconds(models: int, floats: int) -> float:
-        host = np.ones((models, floats), np.float32)
-        x = jax.make_array_from_callback(host.shape, sharding, lambda index: host[index])
-        multihost_utils.process_allgather(x, tiled=True)  # compile and warm up
+    def placed(shape: tuple) -> jax.Array:
+        host = np.ones(shape, np.float32)
+        return jax.make_array_from_callback(shape, sharding, lambda index: host[index])
+
+    def best_s(call, arg) -> float:
+        """The fastest of ``repeats`` calls, after one that compiles and warms up."""
+        call(arg)
         best = float("inf")
         for _ in range(repeats):
             t = time.perf_counter()
-            multihost_utils.process_allgather(x, tiled=True)
+            call(arg)
             best = min(best, time.perf_counter() - t)
         return best
-
-    def tree_ms(gather, leaves: int, shape: tuple) -> float:
-        host = np.ones(shape, np.float32)
-        tree = [jax.make_array_from_callback(shape, sharding, lambda index: host[index])
-                for _ in range(leaves)]
-        gather(tree)  # compile and warm up
-        best = float("inf")
-        for _ in range(repeats):
-            t = time.perf_counter()
-            gather(tree)
-            best = min(best, time.perf_counter() - t)
-        return round(1e3 * best, 2)
 
     from jaxcross.learn.sharding import gather
 
     per_leaf = lambda tree: multihost_utils.process_allgather(tree, tiled=True)  # noqa: E731
+    seconds = lambda models, floats: best_s(per_leaf, placed((models, floats)))  # noqa: E731
+    tree_ms = lambda fn, leaves, shape: round(  # noqa: E731
+        1e3 * best_s(fn, [placed(shape) for _ in range(leaves)]), 2)
     trees = [{"what": what, "leaves": leaves, "shape": list(shape),
               "per_leaf_ms": tree_ms(per_leaf, leaves, shape),
               "one_program_ms": tree_ms(gather, leaves, shape)}

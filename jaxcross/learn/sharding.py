@@ -72,13 +72,10 @@ def gather(tree):
     if jax.process_count() == 1:
         return jax.device_get(tree)
     leaves, treedef = jax.tree.flatten(tree)
-    spread = [i for i, x in enumerate(leaves)
-              if isinstance(x, jax.Array) and not x.is_fully_addressable]
-    local = set(range(len(leaves))) - set(spread)
-    out = [jax.device_get(x) if i in local else None for i, x in enumerate(leaves)]
-    for i, x in zip(spread, _replicated([leaves[i] for i in spread]), strict=True):
-        out[i] = np.asarray(x)
-    return jax.tree.unflatten(treedef, out)
+    spread = [isinstance(x, jax.Array) and not x.is_fully_addressable for x in leaves]
+    gathered = iter(_replicated([x for x, s in zip(leaves, spread, strict=True) if s]))
+    return jax.tree.unflatten(treedef, [np.asarray(next(gathered)) if s else jax.device_get(x)
+                                        for x, s in zip(leaves, spread, strict=True)])
 
 
 def _identity(*xs):
