@@ -12,8 +12,9 @@ run itself is ``jaxcross.train``'s, unchanged.
     python benchmarks/cluster_wall.py [-- TRAIN_FLAGS ...]
 
 The default flags are the default configuration cut to 10,000 phase-1 and 4,000 phase-2
-iterations without selection (the README's comparison); ``-- --select-episodes 192`` and so on
-replace or add flags. Pass no flags after ``--`` to keep the defaults; ``-- --default`` runs
+iterations without selection (the README's comparison); flags after ``--`` go after them, so
+``-- --select-episodes 192`` and so on replace or add flags (until stop 32 they replaced the
+whole cut, iterations included). ``-- --default`` runs
 the full default zoo (about half an hour per layout here). Needs Linux (``taskset``) and at
 least 2 cores.
 """
@@ -141,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("train_flags", nargs="*", help="train.py flags (after --)")
     args = parser.parse_args(argv)
-    flags = [] if args.train_flags == ["--default"] else (args.train_flags or CUT)
+    # Flags after CUT's: a repeated train.py flag takes its last value, so they replace or add.
+    flags = [] if args.train_flags == ["--default"] else [*CUT, *args.train_flags]
     if shutil.which("taskset") is None or (os.cpu_count() or 1) < 2:
         raise SystemExit("needs Linux's taskset and at least 2 cores")
     with tempfile.TemporaryDirectory(prefix="jaxcross-cluster-wall-") as scratch:
