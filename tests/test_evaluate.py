@@ -582,10 +582,22 @@ def test_export_choice_puts_safety_with_every_walker_before_the_models_return(mo
     assert record["chosen"] == "a" and record["episodes_per_direction"] == 300
     assert set(record["candidates"]["b"]["pedestrians"]) == set(SUITE)
     assert record["candidates"]["b"]["pedestrians"]["sidesteps"]["collision_rate"] == 0.015
-    # Both within every gate (1% is within): the model's own reward decides.
-    assert choose({"*": _walker_metrics(0.0, -50.0)}, {"*": _walker_metrics(0.01, -20.0)})[0] == "b"
+    # Within every gate as measured (1% is within), but 6 collisions in 600 episodes may be a
+    # true rate of up to 1.96%: one whose 95% bound is within the gate wins (0 in 600: 0.5%).
+    chosen, record = choose({"*": _walker_metrics(0.0, -50.0)},
+                            {"*": _walker_metrics(0.01, -20.0)})
+    assert chosen == "a"
+    assert [record["candidates"][n]["safe"] for n in "ab"] == [True, True]
+    assert [record["candidates"][n]["confidently_safe"] for n in "ab"] == [True, False]
+    # Both within the gates at their bounds (1 in 600: at most 0.79%) or both beyond them
+    # (5 and 6 in 600): the model's own reward decides.
+    for a, b in ((0.0, 0.001), (0.009, 0.01)):
+        assert choose({"*": _walker_metrics(a, -50.0)}, {"*": _walker_metrics(b, -20.0)})[0] == "b"
     assert choose({"*": _walker_metrics(0.0, -10.0)}, {"*": _walker_metrics(0.0, -20.0)})[0] == "a"
     assert choose({"*": _walker_metrics(0.0, -20.0)}, {"*": _walker_metrics(0.0, -20.0)})[0] == "b"
+    # Time-outs are bounded too (2% gate: 12 in 600 may be 3.2%).
+    assert choose({"*": _walker_metrics(0.0, -50.0, timeouts=0.02)},
+                  {"*": _walker_metrics(0.0, -90.0)})[0] == "b"
     # Neither safe: the one less far beyond the gates (time-outs count too).
     assert choose({"*": _walker_metrics(0.03, -10.0)},
                   {"*": _walker_metrics(0.0, -90.0, timeouts=0.03)})[0] == "b"
@@ -637,6 +649,24 @@ def test_strict_exports_replace_only_the_linear_variant_and_old_runs_keep_the_ol
     assert seen["1.0_1.0_1.0"] == {pipeline.PHASE_1: 1.0, pipeline.PHASE_2: 5.0}
     assert variants["w"][linear, 0] == 1.0
 
+    # Runners-up are candidates too, each listed before its candidate (which wins a tie).
+    runners_up = {"fixed": {pipeline.PHASE_1: [tree(7.0)], pipeline.PHASE_2: []},
+                  "1.0_1.0_1.0": {pipeline.PHASE_1: [], pipeline.PHASE_1_SLOW: [],
+                                  pipeline.PHASE_2: [tree(8.0), tree(9.0)]}}
+    winners.update({"fixed": f"{pipeline.PHASE_1} (runner-up 1)",
+                    "1.0_1.0_1.0": f"{pipeline.PHASE_2} (runner-up 2)"})
+    fixed, variants, choices = pipeline._strict_exports(TrainConfig(), base_specs,
+                                                        variant_specs, phase_1, phase_2,
+                                                        runners_up)
+    assert list(seen["fixed"].items()) == [("phase 1 (runner-up 1)", 7.0), ("phase 1", 2.0),
+                                           ("phase 2", 6.0)]
+    assert list(seen["1.0_1.0_1.0"].items()) == [
+        ("phase 1", 1.0), ("phase 1, slow average", 3.0), ("phase 2 (runner-up 2)", 9.0),
+        ("phase 2 (runner-up 1)", 8.0), ("phase 2", 5.0)]
+    assert fixed["w"][0] == 7.0 and variants["w"][linear, 0] == 9.0
+    assert pipeline._phase_1_exports(TrainConfig(), {
+        n: {"chosen": c} for n, c in winners.items()}) == {"fixed"}
+
     monkeypatch.setattr(pipeline, "_better_fixed", lambda cfg, scratch, head: scratch)
     old = TrainConfig().replaced({"export_select_episodes": ADDED["export_select_episodes"]})
     fixed, variants, choices = pipeline._strict_exports(old, base_specs, variant_specs,
@@ -657,4 +687,8 @@ def test_the_run_summary_says_what_each_export_choice_found():
         "episodes per direction per walker)",
         "1.0_1.0_1.0: exported its phase 2 model (no candidate within the gates with every "
         "walker; 500 episodes per direction per walker)"]
+    choices["fixed"]["candidates"]["phase 1"]["confidently_safe"] = True
+    assert pipeline._choice_summary(choices)[0] == (
+        "fixed: exported its phase 1 model (within the gates with every walker: phase 1; at "
+        "the upper ends of the 95% bounds: phase 1; 500 episodes per direction per walker)")
     assert pipeline._choice_summary({}) == []

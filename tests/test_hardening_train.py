@@ -154,7 +154,7 @@ def test_resume_after_a_kill_before_the_first_checkpoint_logs_every_row_once(tmp
     assert runner.PhaseCheckpoints(tmp_path / "checkpoints" / "base").latest() is None
     assert len(_metric_keys(tmp_path)) == 3 * len(NAMES)
     assert len(_metric_keys(tmp_path, runner.SELECTIONS)) == 4 * len(NAMES)  # chunks 0..3
-    trained, kept = _phase(tmp_path, resume=True)
+    trained, kept, _ = _phase(tmp_path, resume=True)
     np.testing.assert_array_equal(np.asarray(trained["online"]["w"]), chunks)  # from scratch
     np.testing.assert_array_equal(np.asarray(kept["w"]), chunks)  # the best: the last
     keys = _metric_keys(tmp_path)
@@ -183,6 +183,7 @@ def test_a_bad_value_is_refused_in_one_line_and_nothing_is_written(tmp_path):
     (["--epsilon-end", "-0.1"], "epsilon_end", "-0.1"),
     (["--buffer-size", "1000"], "buffer_size", "1000"),
     (["--seed", "-1"], "seed", "-1"),
+    (["--walker-weights", "sidesteps:many"], "walker_weights", "'many'"),
 ])
 def test_each_bad_value_is_named_with_its_field(tmp_path, cli, flags, field, value):
     out = tmp_path / "run"

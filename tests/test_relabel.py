@@ -11,7 +11,7 @@ import pytest
 from conftest import SMALL_ZOO_GROUP
 
 import jaxcross
-from jaxcross.core.presets import make_params, variant_grid
+from jaxcross.core.presets import WALKERS, make_params, variant_grid
 from jaxcross.core.types import stack_params
 from jaxcross.learn import dqn, relabel, sharding, trainer
 
@@ -187,8 +187,8 @@ def test_the_heads_train_on_the_runs_paper_share_and_are_selected_on_the_selecti
     from jaxcross.learn.pipeline import ModelSpec, head_groups, phase_models
 
     cfg = TrainConfig.quick({"paper_share": 0.5, "select_paper_share": 0.35,
-                             "pedestrian": pedestrian, "buffer_size": 256,
-                             "finetune.groups": 2})
+                             "walker_weights": "slow:5", "pedestrian": pedestrian,
+                             "buffer_size": 256, "finetune.groups": 2})
     base = trainer.init_models(jax.random.key(0)[None], stack_params([make_params()]),
                                cfg.base_learner)
     net = jax.tree.map(lambda x: np.asarray(x[0]), trainer.PER_MODEL.nets(base))
@@ -197,3 +197,13 @@ def test_the_heads_train_on_the_runs_paper_share_and_are_selected_on_the_selecti
     selected = 0.35 if pedestrian == "mixture" else 0.0
     np.testing.assert_allclose(np.asarray(params.heading_share), trained)
     np.testing.assert_allclose(np.asarray(flat.heading_share), selected)
+    # The walkers: weighted for training (slow 5 of 13), equally likely for selection.
+    standard = np.asarray(make_params(pedestrian=pedestrian).walker_weight)
+    slow = list(WALKERS).index("slow")
+    trained_weights = np.asarray(params.walker_weight).reshape(-1, len(standard))
+    weighted = np.where(np.arange(len(standard)) == slow, 5 / 13, 1 / 13)
+    np.testing.assert_allclose(trained_weights,
+                               np.broadcast_to(weighted if pedestrian == "mixture" else standard,
+                                               trained_weights.shape), rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(flat.walker_weight),
+                                  np.broadcast_to(standard, np.shape(flat.walker_weight)))

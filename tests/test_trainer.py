@@ -60,7 +60,7 @@ def _run(run_dir: Path, *, resume=False, stop_after=None):
         if stop_after is not None and c == stop_after:
             raise KeyboardInterrupt  # "killed" after this chunk's metrics, before its checkpoint
 
-    trained, kept = runner.run_phase("base", models, params, CFG, model_names=NAMES,
+    trained, kept, _ = runner.run_phase("base", models, params, CFG, model_names=NAMES,
                                      run_dir=run_dir, checkpoint_every_s=0, resume=resume,
                                      progress=False, on_chunk=on_chunk, learner=LEARNER)
     return trained
@@ -260,7 +260,7 @@ def test_selection_keeps_each_models_best_scoring_weights(tmp_path):
         n = len(NAMES)
         return _all_safe([-len(calls)] + [len(calls)] * (n - 1))
 
-    trained, kept = runner.run_phase("base", models, params, CFG, model_names=NAMES,
+    trained, kept, _ = runner.run_phase("base", models, params, CFG, model_names=NAMES,
                                      run_dir=tmp_path, checkpoint_every_s=1e9, resume=False,
                                      progress=False, select=select, selections=2,
                                      learner=LEARNER)
@@ -299,7 +299,7 @@ def test_safe_snapshots_come_first_and_the_start_is_only_a_fallback(tmp_path, fa
         rate = score[k].astype(np.float64) / 1e4
         return runner.Selection(score[k], safe[k], {"collision_rate": rate})
 
-    trained, kept = runner.run_phase("base", models, params, CFG, model_names=NAMES,
+    trained, kept, _ = runner.run_phase("base", models, params, CFG, model_names=NAMES,
                                      run_dir=tmp_path, checkpoint_every_s=1e9, resume=False,
                                      progress=False, select=select, selections=2,
                                      start_is_fallback=fallback, learner=LEARNER)
@@ -318,6 +318,56 @@ def test_safe_snapshots_come_first_and_the_start_is_only_a_fallback(tmp_path, fa
     assert by[(8, "theta")] == {"phase": "base", "model": "theta", "chunk": 8, "score": -100.0,
                                 "safe": True, "kept": True, "collision_rate": -0.01}
     assert by[(16, "theta")]["kept"] is False and by[(8, "seed1")]["kept"] is True
+
+
+def test_a_shortlist_keeps_the_runners_up_in_rank_order_through_a_resume(tmp_path):
+    """With ``shortlist`` 3 and selections at chunks 4, 8, 12, 16, each model keeps its best
+    snapshot and the next two by the same rule (safe first, then score; an earlier snapshot
+    wins a tie), and a run resumed from chunk 8's checkpoint ends with the same ones. Model 0:
+    scores 1, 4, 2, 3, all safe → 8, then 16, 12. Model 1: the best (20) is unsafe, so the safe
+    12 and 8 outrank it. Model 2: a tie (5, 5) keeps the earlier first."""
+    score = np.array([[1, 0, 5, 0, 0], [4, 10, 5, 0, 0], [2, 20, 1, 0, 0], [3, 30, 0, 0, 0]],
+                     np.float32)
+    safe = np.array([[1, 0, 1, 1, 1], [1, 1, 1, 1, 1], [1, 1, 1, 1, 1], [1, 0, 1, 1, 1]],
+                    bool)
+    want = {0: [1, 3, 2], 1: [2, 1, 3], 2: [0, 1, 2]}  # selection index of each rank kept
+
+    def run(folder, resume, stop_after=None):
+        seen = []
+
+        def select(online):
+            k = len(seen) + (2 if resume else 0)  # a resume from chunk 8 repeats no selection
+            seen.append(jax.device_get(online))
+            return runner.Selection(score[k], safe[k], {})
+
+        def stop(chunk):
+            if chunk == stop_after:
+                raise KeyboardInterrupt
+
+        models, params = _fresh()
+        try:
+            _, kept, runners = runner.run_phase(
+                "base", models, params, CFG, model_names=NAMES, run_dir=folder,
+                checkpoint_every_s=0, resume=resume, progress=False, select=select,
+                selections=4, learner=LEARNER, shortlist=3, on_chunk=stop)
+        except KeyboardInterrupt:
+            return seen, None
+        return seen, (kept, runners)
+
+    seen, (kept, runners) = run(tmp_path / "whole", resume=False)
+    assert runners.trained.shape == (2, len(NAMES)) and runners.trained.all()
+    for model, ranks in want.items():
+        for rank, k in enumerate(ranks):
+            got = kept if rank == 0 else jax.tree.map(lambda x, r=rank: x[r - 1],
+                                                      runners.online)
+            for leaf, snap in zip(jax.tree.leaves(got), jax.tree.leaves(seen[k]), strict=True):
+                np.testing.assert_array_equal(np.asarray(leaf)[model], np.asarray(snap)[model])
+    first, _ = run(tmp_path / "cut", resume=False, stop_after=9)  # chunk 8 is checkpointed
+    assert len(first) == 2
+    _, (kept_again, runners_again) = run(tmp_path / "cut", resume=True)
+    for a, b in zip(jax.tree.leaves((kept, runners.online)),
+                    jax.tree.leaves((kept_again, runners_again.online)), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_the_finite_collision_penalties_are_learned_unclipped():

@@ -240,3 +240,37 @@ def test_motion_observation_shows_the_pedestrians_last_displacement_only_when_as
             obs, state, *_ = jaxcross.step_with_pedestrian(state, 24, np.zeros(2), params)
         assert np.asarray(obs.features[4:6]).tolist() == [0.0, 0.0]
     assert not bool(jaxcross.paper_params().observe_motion)  # the published models' layout
+
+
+def test_mixture_weights_are_relative_weights_in_walker_order_with_one_as_the_default():
+    from jaxcross.core.presets import WALKERS, mixture_weights, with_pedestrian
+
+    even = np.asarray(with_pedestrian(jaxcross.paper_params(), "mixture").walker_weight)
+    np.testing.assert_array_equal(mixture_weights("").astype(even.dtype), even)
+    weights = dict(zip(WALKERS, mixture_weights(" pauses:2, sidesteps : 3 "), strict=True))
+    assert weights["pauses"] == pytest.approx(2 / 12) and weights["sidesteps"] == 0.25
+    assert weights["slow"] == pytest.approx(1 / 12)
+    for bad, says in [("sidestep:3", "not NAME:WEIGHT"), ("pauses", "not NAME:WEIGHT"),
+                      ("pauses:x", "not a finite number"), ("pauses:-1", "not a finite number"),
+                      ("pauses:1,pauses:2", "weighted twice"),
+                      (",".join(f"{w}:0" for w in WALKERS), "all 0")]:
+        with pytest.raises(ValueError, match=says):
+            mixture_weights(bad)
+
+
+def test_an_episodes_walker_is_drawn_from_the_components_in_proportion_to_their_weights():
+    from jaxcross.core.dynamics import sample_walker
+    from jaxcross.core.presets import mixture_weights, with_pedestrian
+
+    params = with_pedestrian(jaxcross.paper_params(), "mixture")
+    marked = np.zeros(np.shape(params.walker_low), np.float32)
+    marked[:, 0] = np.arange(len(marked))  # component c has delay c
+    weights = mixture_weights("start-delay:0,pauses:2,sidesteps:3")
+    params = params.replace(walker_low=jnp.asarray(marked), walker_high=jnp.asarray(marked),
+                            walker_weight=jnp.asarray(weights, jnp.float32))
+    n = 1200
+    draws = np.full((n, len(WALKER_FIELDS) + 2), 0.5, np.float32)
+    draws[:, 0] = (np.arange(n) + 0.5) / n  # the component draw, evenly spread
+    picked = np.asarray(jax.vmap(lambda d: sample_walker(d, params))(draws))[:, 0]
+    np.testing.assert_allclose(np.bincount(picked.astype(int), minlength=len(weights)) / n,
+                               weights, atol=1.5 / n)

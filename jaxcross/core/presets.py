@@ -252,6 +252,36 @@ def _component(name: str) -> tuple[list[float], list[float], float]:
             [ranges.get(f, (0.0, 0.0))[1] for f in WALKER_FIELDS], _CAUTION_SHARE.get(name, 0.0))
 
 
+def mixture_weights(spec: str) -> np.ndarray:
+    """The mixture's component probabilities (``EnvParams.walker_weight``, in ``WALKERS``'
+    order) from relative weights "NAME:WEIGHT,...": walkers not named weigh 1, so "" gives
+    every walker the same share, as ``with_pedestrian("mixture")`` does. ValueError naming
+    a bad item."""
+    weights = dict.fromkeys(WALKERS, 1.0)
+    named: set[str] = set()
+    for item in (part.strip() for part in spec.split(",")):
+        if not item:
+            continue
+        name, sep, text = (t.strip() for t in item.partition(":"))
+        if name not in WALKERS or not sep:
+            raise ValueError(f"walker weight {item!r} is not NAME:WEIGHT with a NAME of "
+                             f"{', '.join(WALKERS)}")
+        if name in named:
+            raise ValueError(f"walker {name!r} is weighted twice")
+        try:
+            weight = float(text)
+        except ValueError:
+            weight = math.nan
+        if not (math.isfinite(weight) and weight >= 0):
+            raise ValueError(f"walker {name!r}: weight {text!r} is not a finite number >= 0")
+        weights[name] = weight
+        named.add(name)
+    total = sum(weights.values())
+    if total <= 0:
+        raise ValueError("the walker weights are all 0: no walker would be drawn")
+    return np.array(list(weights.values())) / total
+
+
 def with_pedestrian(params: EnvParams, name: str) -> EnvParams:
     """``params`` with the named pedestrian: "paper" (the paper's steady 2 px/step walk that
     leaves the screen, the paper preset's own), one of ``WALKERS``, or "mixture"."""

@@ -171,6 +171,14 @@ class TrainConfig:
     only: the final evaluation's "mixture" keeps its own share (presets.MIXTURE_HEADING_SHARE,
     0.2), so figures stay comparable across runs, and selection has its own
     (``select_paper_share``)."""
+    walker_weights: str = "pauses:2,sidesteps:3"
+    """Relative weights of the participant-like walkers in the training mixture, as
+    "NAME:WEIGHT,..." over presets.WALKERS (walkers not named weigh 1; "" = all equal), when
+    the pedestrian is "mixture". Training only, like ``paper_share``: selection and the final
+    evaluation keep the standard mixture, so their figures stay comparable. The default
+    trains more on the two walkers the linear model collided with most when they were equally
+    likely: sidestepping walkers, 3.5-3.7% for phase 1's base and its slow average, and
+    pausing ones, 2.6% for the slow average (docs/measurements.md, stop 32)."""
     select_paper_share: float = 0.5
     """Share of the best-weights selection's held-out episodes walked by the paper's steady walk
     when the pedestrian is "mixture" (the rest: the participant-like walkers). Above the
@@ -239,6 +247,12 @@ class TrainConfig:
     phase-1 model and their phase-2 head (``pipeline.export_choice``): within the 1% / 2%
     gates with every walker first, then their own reward's return. 0: the fixed model as
     before (the better on the selection episodes), ``1.0_1.0_1.0`` its phase-2 head."""
+    export_candidates: int = 2
+    """Snapshots of each of the strict models' nets (phase 1's fixed model, base and its slow
+    average; phase 2's fixed and linear heads) that reach the export choice: the best of its
+    best-weights selections and the runners-up ranked after it by the same rule (1 = the best
+    only). A selection's 384 episodes rank snapshots roughly; the export choice's 1,000 per
+    walker then choose among more of them (docs/measurements.md, stop 32)."""
     variant_select_collisions: float = 0.02
     """Best-weights selection's collision gate for the shaped variants other than
     ``1.0_1.0_1.0``: their quality bar (2%), where the linear and the fixed-reward models keep
@@ -277,6 +291,12 @@ class TrainConfig:
             raise ValueError(f"unknown pedestrian {self.pedestrian!r}; choose 'preset' or one "
                              f"of {PEDESTRIANS}")
         _check_ranges(self)
+        from jaxcross.core.presets import mixture_weights
+
+        try:
+            mixture_weights(self.walker_weights)
+        except ValueError as err:
+            raise ValueError(f"walker_weights: {err}") from None
 
     @property
     def base_learner(self) -> LearnerConfig:
@@ -393,6 +413,7 @@ RANGES = {
     "target_update_period": _AT_LEAST_1, "n_step": _AT_LEAST_1,
     "epsilon_end": _PROBABILITY, "reward_scale": _POSITIVE,
     "select_episodes": _AT_LEAST_0, "export_select_episodes": _AT_LEAST_0,
+    "export_candidates": _AT_LEAST_1,
     "selections": _AT_LEAST_1,
     "variant_select_collisions": _PROBABILITY,
     "base_selections": _AT_LEAST_0, "fixed_average_iterations": _AT_LEAST_0,
@@ -458,7 +479,8 @@ def load_config(path: Path) -> TrainConfig:
 ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random_starts": 0.0,
          "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0,
          "paper_share": 0.2, "select_paper_share": 0.2, "variant_select_collisions": 0.01,
-         "fixed_average_iterations": 0, "export_select_episodes": 0, "linear_average_iterations": 0}
+         "fixed_average_iterations": 0, "export_select_episodes": 0, "linear_average_iterations": 0,
+         "walker_weights": "", "export_candidates": 1}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 

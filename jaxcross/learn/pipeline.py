@@ -13,7 +13,7 @@ import jax
 import numpy as np
 
 from jaxcross import zoo
-from jaxcross.core.presets import SUITE, make_params
+from jaxcross.core.presets import SUITE, make_params, mixture_weights
 from jaxcross.core.types import stack_params
 from jaxcross.io import write_json
 from jaxcross.learn import dqn, relabel, runner, sharding, trainer
@@ -61,13 +61,30 @@ def _params(specs: list[ModelSpec], cfg, pedestrian: str | None = None):
                                      observe_motion=cfg.observe_motion) for s in specs])
 
 
-def _paper_share(params, cfg, share: float):
-    """``_params``' params with ``share`` of the mixture's episodes walked the paper's way (any
-    other pedestrian unchanged): the learners see ``cfg.paper_share``, best-weights selection
-    ``cfg.select_paper_share``, and the final evaluation the standard mixture."""
+def _mixture(params, cfg, share: float, weights: np.ndarray | None = None):
+    """``_params``' params with ``share`` of the mixture's episodes walked the paper's way and,
+    given ``weights``, the participant-like walkers drawn by them (any other pedestrian
+    unchanged)."""
     if cfg.pedestrian != "mixture":
         return params
-    return params.replace(heading_share=np.full_like(params.heading_share, share))
+    out = params.replace(heading_share=np.full_like(params.heading_share, share))
+    if weights is None:
+        return out
+    dtype = np.asarray(params.walker_weight).dtype
+    return out.replace(walker_weight=np.broadcast_to(weights, np.shape(params.walker_weight))
+                       .astype(dtype))
+
+
+def _training_mixture(params, cfg):
+    """The learners' pedestrians: ``cfg.paper_share`` paper walks, the other walkers weighted
+    by ``cfg.walker_weights``."""
+    return _mixture(params, cfg, cfg.paper_share, mixture_weights(cfg.walker_weights))
+
+
+def _selection_mixture(params, cfg):
+    """Best-weights selection's pedestrians: ``cfg.select_paper_share`` paper walks, the other
+    walkers equally likely, as in the final evaluation's standard mixture."""
+    return _mixture(params, cfg, cfg.select_paper_share)
 
 
 def _keys(seed: int, phase: int, specs: list[ModelSpec]) -> jax.Array:
@@ -165,7 +182,7 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     heads = len(specs) // groups
     standard = _params(specs, cfg)
     params = jax.tree.map(lambda x: x.reshape(groups, heads, *x.shape[1:]),
-                          _paper_share(standard, cfg, cfg.paper_share))
+                          _training_mixture(standard, cfg))
     start = relabel.heads_from_net(jax.tree.map(jax.numpy.asarray, base_online), heads)
     start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
     group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
@@ -173,7 +190,7 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     init = lambda *rows: relabel.init_groups(*rows[:2], ft_cfg, *rows[2:])  # noqa: E731
     models = sharding.build_sharded(init, (_keys(cfg.seed, 2, group_specs), params, start,
                                           drive), sharding.model_mesh())
-    return models, params, _paper_share(standard, cfg, cfg.select_paper_share)
+    return models, params, _selection_mixture(standard, cfg)
 
 
 def drive_logits(specs: list[ModelSpec], real: int, fixed_share: float,
@@ -220,17 +237,37 @@ def _better_fixed(cfg, from_scratch, head):
         return head
     spec = ModelSpec("fixed", "fixed", (0, 0, 0))
     both = jax.tree.map(lambda a, b: np.stack([a, b]), from_scratch, head)
-    chosen = _selector(cfg, _paper_share(_params([spec, spec], cfg), cfg,
-                                         cfg.select_paper_share))(both)
+    chosen = _selector(cfg, _selection_mixture(_params([spec, spec], cfg), cfg))(both)
     ranked = {name: (bool(chosen.safe[i]), float(chosen.score[i]))
               for i, name in enumerate((PHASE_1, PHASE_2))}
     return head if _preferred(ranked) == PHASE_2 else from_scratch
 
 
-def _preferred(ranked: dict[str, tuple[bool, float]]) -> str:
-    """The name whose (safe, score) ranks highest: a safe candidate before an unsafe one,
-    then the higher score; a later name wins a tie (phase 2's head over phase 1's model)."""
+def _preferred(ranked: dict[str, tuple]) -> str:
+    """The name whose tuple ranks highest (safe, score; or confidently safe, safe, score): a
+    safe candidate before an unsafe one, then the higher score; a later name wins a tie
+    (phase 2's head over phase 1's model)."""
     return max(reversed(list(ranked)), key=ranked.__getitem__)
+
+
+CONFIDENCE = 0.95
+
+
+def rate_bound(rate: float, trials: int, confidence: float = CONFIDENCE) -> float:
+    """The upper end of the one-sided Clopper–Pearson interval of an event rate measured as
+    ``rate`` over ``trials``: the highest true rate that would show so few events with
+    probability ``1 - confidence``."""
+    from scipy.stats import beta
+
+    events = round(rate * trials)
+    return 1.0 if events >= trials else float(beta.ppf(confidence, events + 1, trials - events))
+
+
+def confidently_safe(metrics: dict, collisions: float, trials: int) -> bool:
+    """Within the selection's gates (``snapshot_safe``) even at the upper ends of the
+    collision and time-out rates' 95% bounds (``rate_bound``) over ``trials`` episodes."""
+    return (rate_bound(metrics["collision_rate"], trials) <= collisions
+            and rate_bound(metrics["timeout_rate"], trials) <= SAFE_TIMEOUTS)
 
 
 def export_choice(cfg, spec: ModelSpec, candidates: dict[str, dict]) -> tuple[str, dict]:
@@ -246,9 +283,14 @@ def export_choice(cfg, spec: ModelSpec, candidates: dict[str, dict]) -> tuple[st
     that collides with 1.5% of paper walkers: they cannot tell it from one at 0.5%. So each
     candidate plays ``cfg.export_select_episodes`` held-out episodes per direction with every
     walker of ``presets.SUITE`` (seed + 3: neither training, selection nor the evaluation
-    uses it); one within the selection's gates with every walker (``snapshot_safe``) beats
-    one that is not, then the higher mean ``snapshot_score`` over the walkers wins: safety
-    first, then the model's own reward."""
+    uses it). One within the gates with every walker even at the upper end of its rates' 95%
+    bounds (``confidently_safe``) beats one that is not, then one within them as measured
+    (``snapshot_safe``) beats one beyond them, then the higher mean ``snapshot_score`` over
+    the walkers wins: safety first, then the model's own reward. The bound matters because
+    the bars are met or missed on fresh episodes: at 500 episodes per direction, a head
+    measured at 0.9% with paper walkers passed the plain gate and collided with 1.7% of
+    them at evaluation, where a model measured at 0.1% stays below 1% (docs/measurements.md,
+    stop 32)."""
     names = list(candidates)
     stacked = jax.tree.map(lambda *xs: np.stack(xs), *candidates.values())
     layers = stacked_layers(to_zoo_layers(stacked))
@@ -258,41 +300,69 @@ def export_choice(cfg, spec: ModelSpec, candidates: dict[str, dict]) -> tuple[st
                           jax.numpy.asarray(dqn.INPUT_SCALE), params, SUITE,
                           episodes=cfg.export_select_episodes, seed=cfg.seed + 3,
                           models_per_batch=len(names))
+    trials = 2 * cfg.export_select_episodes
     record = {}
     for i, name in enumerate(names):
         walkers = {w: {k: ms[i][k] for k in SELECTION_LOGGED} for w, ms in rows.items()}
         record[name] = {
+            "confidently_safe": all(confidently_safe(ms[i], gate[i], trials)
+                                    for ms in rows.values()),
             "safe": all(snapshot_safe(ms[i], gate[i]) for ms in rows.values()),
             "score": float(np.mean([snapshot_score(ms[i], gate[i]) for ms in rows.values()])),
             "pedestrians": walkers}
-    chosen = _preferred({n: (record[n]["safe"], record[n]["score"]) for n in names})
+    chosen = _preferred({n: (record[n]["confidently_safe"], record[n]["safe"],
+                             record[n]["score"]) for n in names})
     return chosen, {"episodes_per_direction": cfg.export_select_episodes, "chosen": chosen,
                     "candidates": record}
 
 
-def _strict_exports(cfg, base_specs, variant_specs, phase_1, phase_2):
+def _strict_exports(cfg, base_specs, variant_specs, phase_1, phase_2,
+                    runners_up: dict[str, dict[str, list]] | None = None):
     """The exported fixed-reward model and variants, with the record of each strict model's
     choice (``export_choice``; none when ``cfg.export_select_episodes`` is 0, where the fixed
     model is ``_better_fixed``'s and ``1.0_1.0_1.0`` its phase-2 head). ``phase_1`` is
     (base, fixed) and ``phase_2`` (stacked variant heads, fixed head): one model's params
     each, the variants' stacked in ``variant_specs``' order; ``phase_1`` also holds the base's
-    slower average, or None."""
+    slower average, or None. ``runners_up``: per strict model, per candidate name, the
+    runners-up of its selections (``_runners_up``), candidates too."""
     (base, fixed, slow), (variants, fixed_head) = phase_1, phase_2
     if cfg.export_select_episodes <= 0:
         return _better_fixed(cfg, fixed, fixed_head), variants, {}
+    runners_up = runners_up or {}
     choices = {}
-    chosen, choices[FIXED_NAME] = export_choice(cfg, base_specs[1],
-                                                {PHASE_1: fixed, PHASE_2: fixed_head})
-    fixed = fixed if chosen == PHASE_1 else fixed_head
+    fixed_candidates = _with_runners_up({PHASE_1: fixed, PHASE_2: fixed_head},
+                                        runners_up.get(FIXED_NAME, {}))
+    chosen, choices[FIXED_NAME] = export_choice(cfg, base_specs[1], fixed_candidates)
+    fixed = fixed_candidates[chosen]
     i = next(i for i, s in enumerate(variant_specs) if s.name == BASE_NAME)
     head = jax.tree.map(lambda x: x[i], variants)
-    linear = {PHASE_1: base, **({PHASE_1_SLOW: slow} if slow is not None else {}),
-              PHASE_2: head}
+    linear = _with_runners_up({PHASE_1: base, **({PHASE_1_SLOW: slow} if slow is not None else {}),
+                               PHASE_2: head}, runners_up.get(BASE_NAME, {}))
     chosen, choices[BASE_NAME] = export_choice(cfg, variant_specs[i], linear)
     if chosen != PHASE_2:
         variants = jax.tree.map(lambda v, b: np.concatenate([v[:i], b[None], v[i + 1:]]),
                                 variants, linear[chosen])
     return fixed, variants, choices
+
+
+def _with_runners_up(candidates: dict, runners_up: dict[str, list]) -> dict:
+    """``candidates`` (name → weights) with each one's runners-up ("NAME (runner-up K)")
+    listed before it, so that a tie goes to the candidate itself (a later name wins)."""
+    out = {}
+    for name, weights in candidates.items():
+        for rank in reversed(range(len(runners_up.get(name, [])))):
+            out[f"{name} (runner-up {rank + 1})"] = runners_up[name][rank]
+        out[name] = weights
+    return out
+
+
+def _runners_up(runners: runner.RunnersUp | None, net: int) -> list:
+    """The trained runners-up of net ``net`` of a phase's selections, best first (none
+    without a shortlist)."""
+    if runners is None:
+        return []
+    return [jax.tree.map(lambda x, r=rank: np.asarray(x[r, net]), runners.online)
+            for rank in range(len(runners.trained)) if runners.trained[rank, net]]
 
 
 def _phase_1_exports(cfg, choices: dict) -> set[str]:
@@ -301,7 +371,7 @@ def _phase_1_exports(cfg, choices: dict) -> set[str]:
     records no choice, and its runs counted the fixed model as phase 1's, as they still do."""
     if cfg.export_select_episodes <= 0:
         return {FIXED_NAME}
-    return {name for name, c in choices.items() if c["chosen"] != PHASE_2}
+    return {name for name, c in choices.items() if not c["chosen"].startswith(PHASE_2)}
 
 
 def to_zoo_layers(online) -> dict[str, np.ndarray]:
@@ -327,20 +397,22 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     # Phase 1: base shaped + fixed, from scratch.
     base_cfg = cfg.base_learner
     specs = _padded(base_specs)
-    params = _paper_share(_params(specs, cfg), cfg, cfg.paper_share)
+    params = _training_mixture(_params(specs, cfg), cfg)
     models = sharding.build_sharded(lambda k, p: trainer.init_models(k, p, base_cfg),
                                    (_keys(cfg.seed, 1, specs), params), sharding.model_mesh())
     slow = cfg.linear_average_iterations > 0
     learner, nets, names = _phase_1_nets(base_specs, specs, slow)
-    _, kept = runner.run_phase("base", models, params, base_cfg,
-                               model_names=[s.name for s in base_specs],
-                               net_names=names, learner=learner,
-                               select=_selector(cfg, _paper_share(_params(nets, cfg), cfg,
-                                                                  cfg.select_paper_share)),
-                               selections=cfg.base_selections or cfg.selections, **common)
+    choosing = cfg.export_select_episodes > 0
+    shortlist = cfg.export_candidates if choosing else 1
+    _, kept, base_runners = runner.run_phase(
+        "base", models, params, base_cfg, model_names=[s.name for s in base_specs],
+        net_names=names, learner=learner,
+        select=_selector(cfg, _selection_mixture(_params(nets, cfg), cfg)),
+        selections=cfg.base_selections or cfg.selections, shortlist=shortlist, **common)
     row = lambda i: jax.tree.map(lambda x: np.asarray(x[i]), kept)  # noqa: E731
     base_online, fixed_online = row(0), row(1)
-    slow_online = row(len(specs)) if slow else None
+    slow_net = len(specs)  # the base's slower average follows the padded models
+    slow_online = row(slow_net) if slow else None
     del models
 
     # Phase 2: every variant a head of a multi-head net started from the base weights, every
@@ -353,22 +425,28 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     # The base is a fallback for the shaped heads only: kept for the fixed head, it would make
     # the exported fixed-reward model a copy of the shaped base (seen in a short run).
     shaped = [s.reward == "shaped" for s in head_specs]
-    _, kept = runner.run_phase("finetune", models, params, ft_cfg,
-                               model_names=[s.name for s in head_specs], select=select,
-                               selections=cfg.selections, start_is_fallback=shaped,
-                               learner=relabel.LEARNER, **common)
+    _, kept, head_runners = runner.run_phase(
+        "finetune", models, params, ft_cfg, model_names=[s.name for s in head_specs],
+        select=select, selections=cfg.selections, start_is_fallback=shaped,
+        learner=relabel.LEARNER, shortlist=shortlist, **common)
     variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), kept)
     fixed_head = jax.tree.map(lambda x: np.asarray(x[len(variant_specs)]), kept)
     del models
+    linear = next(i for i, s in enumerate(variant_specs) if s.name == BASE_NAME)
+    runners_up = {
+        FIXED_NAME: {PHASE_1: _runners_up(base_runners, 1),
+                     PHASE_2: _runners_up(head_runners, len(variant_specs))},
+        BASE_NAME: {PHASE_1: _runners_up(base_runners, 0),
+                    PHASE_1_SLOW: _runners_up(base_runners, slow_net) if slow else [],
+                    PHASE_2: _runners_up(head_runners, linear)}}
     writer = runner.is_writer()  # every process evaluates (sharded); process 0 writes
-    choosing = cfg.export_select_episodes > 0
     finish = runner.Stages(3 + choosing + (figures is not None), progress and writer)
     if choosing:
         finish.step(f"export choice of {FIXED_NAME} and {BASE_NAME} "
                     f"({cfg.export_select_episodes} episodes per direction per walker)")
     fixed_online, variant_online, choices = _strict_exports(
         cfg, base_specs, variant_specs, (base_online, fixed_online, slow_online),
-        (variant_online, fixed_head))
+        (variant_online, fixed_head), runners_up)
 
     # Export: fixed first, then the variants (the published zoo's order).
     all_online = jax.tree.map(lambda f, v: np.concatenate([f[None], v]), fixed_online,
@@ -437,8 +515,11 @@ def _choice_summary(choices: dict) -> list[str]:
     lines = []
     for name, choice in choices.items():
         safe = [n for n, c in choice["candidates"].items() if c["safe"]]
+        sure = [n for n, c in choice["candidates"].items() if c.get("confidently_safe")]
         verdict = (f"within the gates with every walker: {', '.join(safe)}" if safe
                    else "no candidate within the gates with every walker")
+        if sure:
+            verdict += f"; at the upper ends of the 95% bounds: {', '.join(sure)}"
         lines.append(f"{name}: exported its {choice['chosen']} model ({verdict}; "
                      f"{choice['episodes_per_direction']} episodes per direction per walker)")
     return lines

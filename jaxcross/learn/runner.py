@@ -40,6 +40,16 @@ class Selection(NamedTuple):
     metrics: dict[str, np.ndarray]  # name → float[M]
 
 
+class RunnersUp(NamedTuple):
+    """The snapshots each net ranked second, third, ... in its best-weights selections
+    (``run_phase``'s ``shortlist``): weights with leading axes [ranks, nets], and whether each
+    is a trained snapshot (False: a slot no trained snapshot filled, or the starting
+    weights)."""
+
+    online: object
+    trained: np.ndarray  # bool[ranks, nets]
+
+
 UNSAFE_START, UNSAFE, SAFE_START, SAFE_TRAINED = 0, 1, 2, 3
 """Tiers of a candidate snapshot, compared before scores: any safe trained snapshot beats the
 safe starting weights, which beat every unsafe trained snapshot; unsafe starting weights come
@@ -142,9 +152,12 @@ def run_phase(
     start_is_fallback: bool | Sequence[bool] = False,
     learner: trainer.Learner = trainer.PER_MODEL,
     net_names: Sequence[str | None] | None = None,
+    shortlist: int = 1,
 ):
-    """Train stacked ``models`` for ``cfg.iterations``; returns the trained models and, per
-    model, the weights to keep.
+    """Train stacked ``models`` for ``cfg.iterations``; returns the trained models, per model
+    the weights to keep, and the runners-up (``RunnersUp``: with ``select`` and a
+    ``shortlist`` above 1, the ``shortlist - 1`` snapshots ranked after the kept one; else
+    None).
 
     Metrics rows go to ``run_dir/metrics.jsonl``; the checkpoints to
     ``run_dir/checkpoints/{name}/`` (``PhaseCheckpoints``). With ``resume`` the phase restarts
@@ -174,6 +187,12 @@ def run_phase(
     carry = {"models": sharding.shard_models(models, mesh), "best_online": nets,
              "best_score": np.full(count, -np.inf, np.float32),
              "best_tier": np.full(count, UNSAFE_START, np.int32)}
+    if shortlist > 1 and select is not None:
+        ranks = shortlist - 1
+        carry |= {"runner_online": jax.tree.map(
+                      lambda x: np.broadcast_to(x, (ranks, *x.shape)).copy(), nets),
+                  "runner_score": np.full((ranks, count), -np.inf, np.float32),
+                  "runner_tier": np.full((ranks, count), UNSAFE_START, np.int32)}
     ckpt = PhaseCheckpoints(run_dir / CHECKPOINTS / name)
     latest = ckpt.latest() if resume else None
     if latest is not None:
@@ -235,16 +254,22 @@ def run_phase(
                 last_save = time.monotonic()
     bar.close()
     ckpt.close()
-    kept = carry["best_online"] if select is not None else sharding.gather(learner.nets(models))
-    return models, kept
+    if select is None:
+        return models, sharding.gather(learner.nets(models)), None
+    runners = None
+    if "runner_online" in carry:
+        tier = np.asarray(carry["runner_tier"])
+        runners = RunnersUp(carry["runner_online"], (tier == UNSAFE) | (tier == SAFE_TRAINED))
+    return models, carry["best_online"], runners
 
 
 def _keep_best(carry: dict, online, select, trained: bool,
                fallback: np.ndarray) -> tuple[dict, dict]:
     """Per model, keep ``online`` where it beats the best so far (a higher tier, or the same
-    tier and a higher score); the carry and the selection's per-model rows (its metrics, score,
-    safe, and whether it was kept). Starting weights (not ``trained``) are a safe fallback only
-    for the models of ``fallback``."""
+    tier and a higher score), and, with runners-up in the carry, rank it among them the same
+    way (an earlier snapshot wins a tie); the carry and the selection's per-model rows (its
+    metrics, score, safe, and whether it was kept as the best). Starting weights (not
+    ``trained``) are a safe fallback only for the models of ``fallback``."""
     chosen = select(online)
     score = np.asarray(chosen.score, np.float32)
     if trained:
@@ -252,14 +277,32 @@ def _keep_best(carry: dict, online, select, trained: bool,
     else:
         tier = np.where(chosen.safe & fallback, SAFE_START, UNSAFE_START)
     tier = tier.astype(np.int32)
-    old_score, old_tier = np.asarray(carry["best_score"]), np.asarray(carry["best_tier"])
-    better = (tier > old_tier) | ((tier == old_tier) & (score > old_score))
-    pick = lambda new, old: np.where(  # noqa: E731
-        better.reshape(-1, *([1] * (np.ndim(new) - 1))), np.asarray(new), np.asarray(old))
-    best = jax.tree.map(pick, sharding.gather(online), carry["best_online"])
+    runners = "runner_online" in carry
+
+    def candidates(best, new, runner=None):  # [best, runners..., new]: [ranks + 1, nets, ...]
+        return np.concatenate([np.asarray(best)[None],
+                               *([np.asarray(runner)] if runner is not None else []),
+                               np.asarray(new)[None]])
+
+    scores = candidates(carry["best_score"], score, carry.get("runner_score"))
+    tiers = candidates(carry["best_tier"], tier, carry.get("runner_tier"))
+    entry = np.broadcast_to(np.arange(len(scores))[:, None], scores.shape)
+    order = np.lexsort((entry, -scores, -tiers), axis=0)[:-1]  # the ranks kept, best first
+
+    def ranked(x):
+        return np.take_along_axis(x, order.reshape(*order.shape, *[1] * (x.ndim - 2)), axis=0)
+
+    weights = jax.tree.map(lambda *xs: ranked(candidates(*xs)), carry["best_online"],
+                           sharding.gather(online), *([carry["runner_online"]] if runners else []))
+    scores, tiers = ranked(scores), ranked(tiers)
+    better = order[0] == len(order)  # the new snapshot (the last candidate) ranks first
     rows = {**chosen.metrics, "score": score, "safe": np.asarray(chosen.safe), "kept": better}
-    return {**carry, "best_online": best, "best_score": np.where(better, score, old_score),
-            "best_tier": np.where(better, tier, old_tier)}, rows
+    out = {**carry, "best_online": jax.tree.map(lambda x: x[0], weights),
+           "best_score": scores[0], "best_tier": tiers[0]}
+    if runners:
+        out |= {"runner_online": jax.tree.map(lambda x: x[1:], weights),
+                "runner_score": scores[1:], "runner_tier": tiers[1:]}
+    return out, rows
 
 
 def _agreed(due: bool) -> bool:
