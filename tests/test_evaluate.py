@@ -589,10 +589,16 @@ def test_export_choice_puts_safety_with_every_walker_before_the_models_return(mo
     assert chosen == "a"
     assert [record["candidates"][n]["safe"] for n in "ab"] == [True, True]
     assert [record["candidates"][n]["confidently_safe"] for n in "ab"] == [True, False]
-    # Both within the gates at their bounds (1 in 600: at most 0.79%) or both beyond them
-    # (5 and 6 in 600): the model's own reward decides.
-    for a, b in ((0.0, 0.001), (0.009, 0.01)):
-        assert choose({"*": _walker_metrics(a, -50.0)}, {"*": _walker_metrics(b, -20.0)})[0] == "b"
+    # Both within the gates at their bounds (1 in 600: at most 0.79%): the model's own reward
+    # decides. Both within the gates as measured but not at their bounds (5 and 6 in 600: up
+    # to 1.75% and 1.96%): the one whose bound reaches less far, whatever its style.
+    both_sure = choose({"*": _walker_metrics(0.0, -50.0)}, {"*": _walker_metrics(0.001, -20.0)})
+    assert both_sure[0] == "b"
+    chosen, record = choose({"*": _walker_metrics(0.009, -50.0)},
+                            {"*": _walker_metrics(0.01, -20.0)})
+    assert chosen == "a"
+    bounds = [record["candidates"][n]["bound_over_gate"] for n in "ab"]
+    assert bounds == pytest.approx([1.75, 1.96], abs=0.01)
     assert choose({"*": _walker_metrics(0.0, -10.0)}, {"*": _walker_metrics(0.0, -20.0)})[0] == "a"
     assert choose({"*": _walker_metrics(0.0, -20.0)}, {"*": _walker_metrics(0.0, -20.0)})[0] == "b"
     # Time-outs are bounded too (2% gate: 12 in 600 may be 3.2%).

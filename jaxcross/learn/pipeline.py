@@ -263,11 +263,23 @@ def rate_bound(rate: float, trials: int, confidence: float = CONFIDENCE) -> floa
     return 1.0 if events >= trials else float(beta.ppf(confidence, events + 1, trials - events))
 
 
-def confidently_safe(metrics: dict, collisions: float, trials: int) -> bool:
-    """Within the selection's gates (``snapshot_safe``) even at the upper ends of the
-    collision and time-out rates' 95% bounds (``rate_bound``) over ``trials`` episodes."""
-    return (rate_bound(metrics["collision_rate"], trials) <= collisions
-            and rate_bound(metrics["timeout_rate"], trials) <= SAFE_TIMEOUTS)
+def bound_over_gate(metrics: dict, collisions: float, trials: int) -> float:
+    """How far up to its gates a snapshot's rates may be: the larger of the collision and the
+    time-out rates' 95% upper bounds (``rate_bound``, over ``trials`` episodes) each divided
+    by its gate (``collisions``; 2% time-outs). At most 1: within the gates even at the
+    bounds (confidently safe)."""
+    return max(rate_bound(metrics["collision_rate"], trials) / collisions,
+               rate_bound(metrics["timeout_rate"], trials) / SAFE_TIMEOUTS)
+
+
+def _rank(candidate: dict) -> tuple:
+    """An export candidate's rank (higher first): confidently safe ones by their own reward's
+    score; the others by the plain gates, then by how far their bounds reach past them
+    (``bound_over_gate``), since a model held to a safety bar that is not surely within it
+    should be the likeliest to be, whatever its style."""
+    if candidate["confidently_safe"]:
+        return True, candidate["score"]
+    return False, candidate["safe"], -candidate["bound_over_gate"]
 
 
 def export_choice(cfg, spec: ModelSpec, candidates: dict[str, dict]) -> tuple[str, dict]:
@@ -284,9 +296,11 @@ def export_choice(cfg, spec: ModelSpec, candidates: dict[str, dict]) -> tuple[st
     candidate plays ``cfg.export_select_episodes`` held-out episodes per direction with every
     walker of ``presets.SUITE`` (seed + 3: neither training, selection nor the evaluation
     uses it). One within the gates with every walker even at the upper end of its rates' 95%
-    bounds (``confidently_safe``) beats one that is not, then one within them as measured
-    (``snapshot_safe``) beats one beyond them, then the higher mean ``snapshot_score`` over
-    the walkers wins: safety first, then the model's own reward. The bound matters because
+    bounds (``bound_over_gate`` at most 1: confidently safe) beats one that is not, and
+    between two such the higher mean ``snapshot_score`` over the walkers wins (the model's
+    own reward); among the others, one within the gates as measured (``snapshot_safe``)
+    beats one beyond them, then the one whose bounds reach least far (``_rank``). The bound
+    matters because
     the bars are met or missed on fresh episodes: at 500 episodes per direction, a head
     measured at 0.9% with paper walkers passed the plain gate and collided with 1.7% of
     them at evaluation, where a model measured at 0.1% stays below 1% (docs/measurements.md,
@@ -304,14 +318,13 @@ def export_choice(cfg, spec: ModelSpec, candidates: dict[str, dict]) -> tuple[st
     record = {}
     for i, name in enumerate(names):
         walkers = {w: {k: ms[i][k] for k in SELECTION_LOGGED} for w, ms in rows.items()}
+        bound = max(bound_over_gate(ms[i], gate[i], trials) for ms in rows.values())
         record[name] = {
-            "confidently_safe": all(confidently_safe(ms[i], gate[i], trials)
-                                    for ms in rows.values()),
+            "confidently_safe": bound <= 1.0, "bound_over_gate": bound,
             "safe": all(snapshot_safe(ms[i], gate[i]) for ms in rows.values()),
             "score": float(np.mean([snapshot_score(ms[i], gate[i]) for ms in rows.values()])),
             "pedestrians": walkers}
-    chosen = _preferred({n: (record[n]["confidently_safe"], record[n]["safe"],
-                             record[n]["score"]) for n in names})
+    chosen = _preferred({n: _rank(record[n]) for n in names})
     return chosen, {"episodes_per_direction": cfg.export_select_episodes, "chosen": chosen,
                     "candidates": record}
 
