@@ -244,8 +244,9 @@ class TrainConfig:
     export_select_episodes: int = 500
     """Held-out greedy episodes per direction, with every walker of the suite, on which the
     fixed-reward model and ``1.0_1.0_1.0`` each choose their exported weights between their
-    phase-1 model and their phase-2 head (``pipeline.export_choice``): within the 1% / 2%
-    gates with every walker first, then their own reward's return. 0: the fixed model as
+    phase-1 model and their phase-2 head, and these nets' runners-up (``export_candidates``;
+    ``pipeline.export_choice``): within the 1% / 2% gates with every walker at the upper ends
+    of the rates' 95% bounds first, then their own reward's return. 0: the fixed model as
     before (the better on the selection episodes), ``1.0_1.0_1.0`` its phase-2 head."""
     export_candidates: int = 2
     """Snapshots of each of the strict models' nets (phase 1's fixed model, base and its slow

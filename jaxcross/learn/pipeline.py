@@ -244,9 +244,8 @@ def _better_fixed(cfg, from_scratch, head):
 
 
 def _preferred(ranked: dict[str, tuple]) -> str:
-    """The name whose tuple ranks highest (safe, score; or confidently safe, safe, score): a
-    safe candidate before an unsafe one, then the higher score; a later name wins a tie
-    (phase 2's head over phase 1's model)."""
+    """The name whose rank tuple is highest (``_better_fixed``'s (safe, score), the export
+    choice's ``_rank``); a later name wins a tie (phase 2's head over phase 1's model)."""
     return max(reversed(list(ranked)), key=ranked.__getitem__)
 
 
@@ -290,7 +289,8 @@ def export_choice(cfg, spec: ModelSpec, candidates: dict[str, dict]) -> tuple[st
     The fixed-reward model and ``1.0_1.0_1.0`` have the strictest bars (≤ 1% collisions with
     every walker of the suite), and each has two candidates: its phase-1 model (the fixed
     model from scratch; the base, trained on the same linear reward) and its phase-2 head;
-    ``1.0_1.0_1.0`` also the base's slower weight average (``linear_average_iterations``). A
+    ``1.0_1.0_1.0`` also the base's slower weight average (``linear_average_iterations``);
+    each of them with its runners-up (``cfg.export_candidates``, ``_with_runners_up``). A
     best-weights selection's 384 mixture episodes hold two or three collisions of a model
     that collides with 1.5% of paper walkers: they cannot tell it from one at 0.5%. So each
     candidate plays ``cfg.export_select_episodes`` held-out episodes per direction with every
@@ -300,11 +300,9 @@ def export_choice(cfg, spec: ModelSpec, candidates: dict[str, dict]) -> tuple[st
     between two such the higher mean ``snapshot_score`` over the walkers wins (the model's
     own reward); among the others, one within the gates as measured (``snapshot_safe``)
     beats one beyond them, then the one whose bounds reach least far (``_rank``). The bound
-    matters because
-    the bars are met or missed on fresh episodes: at 500 episodes per direction, a head
-    measured at 0.9% with paper walkers passed the plain gate and collided with 1.7% of
-    them at evaluation, where a model measured at 0.1% stays below 1% (docs/measurements.md,
-    stop 32)."""
+    matters because the bars are met or missed on fresh episodes: at 500 episodes per
+    direction, a head measured at 0.9% with paper walkers passed the plain gate and collided
+    with 1.7% of them at evaluation (docs/measurements.md, stop 32)."""
     names = list(candidates)
     stacked = jax.tree.map(lambda *xs: np.stack(xs), *candidates.values())
     layers = stacked_layers(to_zoo_layers(stacked))
@@ -445,13 +443,13 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), kept)
     fixed_head = jax.tree.map(lambda x: np.asarray(x[len(variant_specs)]), kept)
     del models
-    linear = next(i for i, s in enumerate(variant_specs) if s.name == BASE_NAME)
+    linear_head = next(i for i, s in enumerate(variant_specs) if s.name == BASE_NAME)
     runners_up = {
         FIXED_NAME: {PHASE_1: _runners_up(base_runners, 1),
                      PHASE_2: _runners_up(head_runners, len(variant_specs))},
         BASE_NAME: {PHASE_1: _runners_up(base_runners, 0),
                     PHASE_1_SLOW: _runners_up(base_runners, slow_net) if slow else [],
-                    PHASE_2: _runners_up(head_runners, linear)}}
+                    PHASE_2: _runners_up(head_runners, linear_head)}}
     writer = runner.is_writer()  # every process evaluates (sharded); process 0 writes
     finish = runner.Stages(3 + choosing + (figures is not None), progress and writer)
     if choosing:
