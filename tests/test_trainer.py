@@ -455,7 +455,9 @@ def test_phase_1_keeps_a_slower_average_of_the_base_and_old_runs_do_not(tmp_path
 def test_a_run_records_each_strict_models_export_choice(small_zoo):
     """A real run's evaluation.json says, for the fixed-reward model and ``1.0_1.0_1.0``,
     which candidate was exported and what each did with every walker of the suite; the
-    manifest's training steps follow the choice (phase 1's model trained phase 1 only)."""
+    candidates are the phase nets and their runners-up (phase 1's, with two trained
+    selections, always there); the manifest's training steps follow the choice (phase 1's
+    model trained phase 1 only)."""
     from jaxcross.core.presets import SUITE
 
     choices = json.loads((small_zoo / "evaluation.json").read_text())["export_choice"]
@@ -469,10 +471,16 @@ def test_a_run_records_each_strict_models_export_choice(small_zoo):
     slow = {"fixed": set(), "1.0_1.0_1.0": {pipeline.PHASE_1_SLOW}}
     for name, choice in choices.items():
         assert choice["episodes_per_direction"] == config.export_select_episodes > 0
-        assert set(choice["candidates"]) == {pipeline.PHASE_1, pipeline.PHASE_2} | slow[name]
+        nets = {pipeline.PHASE_1, pipeline.PHASE_2} | slow[name]
+        runners_up = {f"{n} (runner-up 1)" for n in nets}
+        assert config.export_candidates == 2 and config.base_selections == 0
+        assert nets | (runners_up - {f"{pipeline.PHASE_2} (runner-up 1)"}) <= set(
+            choice["candidates"]) <= nets | runners_up
         for candidate in choice["candidates"].values():
             assert set(candidate["pedestrians"]) == set(SUITE)
-        assert steps[name] == (both if choice["chosen"] == pipeline.PHASE_2 else phase_1)
+            assert candidate["confidently_safe"] == (candidate["bound_over_gate"] <= 1.0)
+        in_phase_2 = choice["chosen"].startswith(pipeline.PHASE_2)
+        assert steps[name] == (both if in_phase_2 else phase_1)
     # The base's slower average has its own best-weights selection, logged beside the base's.
     rows = [json.loads(line) for line in (small_zoo / "selections.jsonl").read_text().splitlines()]
     phase_1_rows = [r for r in rows if r["phase"] == "base"]
