@@ -171,14 +171,16 @@ class TrainConfig:
     only: the final evaluation's "mixture" keeps its own share (presets.MIXTURE_HEADING_SHARE,
     0.2), so figures stay comparable across runs, and selection has its own
     (``select_paper_share``)."""
-    walker_weights: str = "pauses:2,sidesteps:3"
+    walker_weights: str = ""
     """Relative weights of the participant-like walkers in the training mixture, as
     "NAME:WEIGHT,..." over presets.WALKERS (walkers not named weigh 1; "" = all equal), when
     the pedestrian is "mixture". Training only, like ``paper_share``: selection and the final
-    evaluation keep the standard mixture, so their figures stay comparable. The default
-    trains more on the two walkers the linear model collided with most when they were equally
-    likely: sidestepping walkers, 3.5-3.7% for phase 1's base and its slow average, and
-    pausing ones, 2.6% for the slow average (docs/measurements.md, stop 32)."""
+    evaluation keep the standard mixture, so their figures stay comparable. Not weighted by
+    default: "pauses:2,sidesteps:3" took the sidestepping walkers' collisions of the linear
+    model's phase-1 candidates from 3.5-3.7% to 0-0.5% at seed 0 and made the whole default
+    run better there (125 variants at the gate with sidestepping walkers instead of 86), but
+    at seed 1 the default run was worse with it (64 instead of 121; ``1.0_1.0_1.0`` 1.95%
+    instead of 0.15%): one draw each way (docs/measurements.md, stop 32)."""
     select_paper_share: float = 0.5
     """Share of the best-weights selection's held-out episodes walked by the paper's steady walk
     when the pedestrian is "mixture" (the rest: the participant-like walkers). Above the
