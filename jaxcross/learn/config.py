@@ -255,7 +255,10 @@ class TrainConfig:
     average; phase 2's fixed and linear heads) that reach the export choice: the best of its
     best-weights selections and the runners-up ranked after it by the same rule (1 = the best
     only). A selection's 384 episodes rank snapshots roughly; the export choice's 1,000 per
-    walker then choose among more of them (docs/measurements.md, stop 32)."""
+    walker then choose among more of them. Measured at two seeds, a runner-up was seldom
+    safer than the net it followed (phase 2's fixed head at seed 0, in both trainings tried:
+    1.0% against 2.2% and 0.6% against 0.9% with its worst walker; docs/measurements.md,
+    stop 32)."""
     variant_select_collisions: float = 0.02
     """Best-weights selection's collision gate for the shaped variants other than
     ``1.0_1.0_1.0``: their quality bar (2%), where the linear and the fixed-reward models keep
