@@ -345,7 +345,7 @@ def _strict_exports(cfg, base_specs, variant_specs, phase_1, phase_2,
                                         runners_up.get(FIXED_NAME, {}))
     chosen, choices[FIXED_NAME] = export_choice(cfg, base_specs[1], fixed_candidates)
     fixed = fixed_candidates[chosen]
-    i = next(i for i, s in enumerate(variant_specs) if s.name == BASE_NAME)
+    i = _linear_row(variant_specs)
     head = jax.tree.map(lambda x: x[i], variants)
     linear = _with_runners_up({PHASE_1: base, **({PHASE_1_SLOW: slow} if slow is not None else {}),
                                PHASE_2: head}, runners_up.get(BASE_NAME, {}))
@@ -354,6 +354,11 @@ def _strict_exports(cfg, base_specs, variant_specs, phase_1, phase_2,
         variants = jax.tree.map(lambda v, b: np.concatenate([v[:i], b[None], v[i + 1:]]),
                                 variants, linear[chosen])
     return fixed, variants, choices
+
+
+def _linear_row(variant_specs: list[ModelSpec]) -> int:
+    """Where ``1.0_1.0_1.0`` is among the variants (and phase 2's heads)."""
+    return next(i for i, s in enumerate(variant_specs) if s.name == BASE_NAME)
 
 
 def _with_runners_up(candidates: dict, runners_up: dict[str, list]) -> dict:
@@ -443,7 +448,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
     variant_online = jax.tree.map(lambda x: np.asarray(x[: len(variant_specs)]), kept)
     fixed_head = jax.tree.map(lambda x: np.asarray(x[len(variant_specs)]), kept)
     del models
-    linear_head = next(i for i, s in enumerate(variant_specs) if s.name == BASE_NAME)
+    linear_head = _linear_row(variant_specs)
     runners_up = {
         FIXED_NAME: {PHASE_1: _runners_up(base_runners, 1),
                      PHASE_2: _runners_up(head_runners, len(variant_specs))},
