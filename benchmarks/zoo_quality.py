@@ -1,5 +1,5 @@
 """The zoo's quality gates, as JSON: ``python benchmarks/zoo_quality.py RUN [--episodes 1000]
-[--cross-episodes 200] [--seed 7]``.
+[--cross-episodes 200] [--seed 7] [--shield]``.
 
 * ``suite``: per pedestrian of ``presets.SUITE`` and the darting one, goal / collision /
   time-out rates of ``fixed`` and ``1.0_1.0_1.0``, and how many variants reach ≥ 90% goal with
@@ -11,6 +11,10 @@
   the means of the 25 variants at θ = +2 and of the 25 at θ = −2 and their relative difference
   (+2 − −2) / mean(|+2|, |−2|);
 * ``timings_s``: wall time of the suite and of the cross-evaluation.
+
+With ``--shield`` every model drives through the safety shield (``jaxcross.core.shield``), and
+the suite's entries also give ``shielded_episode_rate``: the share of episodes in which the
+shield changed the network's action.
 
 The seed (default 7) sets the episode tables; a run trained with master seed s uses s (its
 keys), s + 1 (its final evaluation) and s + 2 (best-weights selection), so 7 is unseen by a run
@@ -38,7 +42,7 @@ from jaxcross.learn import evaluate as ev  # noqa: E402
 from jaxcross.view import plots  # noqa: E402
 from jaxcross.zoo import ZooError, load  # noqa: E402
 
-OUTCOMES = ("goal_rate", "collision_rate", "timeout_rate")
+OUTCOMES = ("goal_rate", "collision_rate", "timeout_rate", "shielded_episode_rate")
 REPORTED = ("fixed", "1.0_1.0_1.0")
 
 
@@ -95,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="default: the run's own (paper for the published zoo)")
     parser.add_argument("--cross-pedestrian", default=None, choices=presets.PEDESTRIANS,
                         help="default: the run's training pedestrian, else the preset's own")
+    parser.add_argument("--shield", action="store_true",
+                        help="drive every model through the safety shield")
     parser.add_argument("--json", type=Path, help="also write the JSON here")
     parser.add_argument("--plots", type=Path,
                         help="folder for suite.png, variant_behaviour.png and cross.png")
@@ -114,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     shaped = [m.name for m in zoo.models if m.reward == "shaped"]
     out = {"zoo": str(args.run), "preset": preset, "seed": args.seed,
            "episodes_per_direction": args.episodes,
-           "cross_episodes_per_direction": args.cross_episodes}
+           "cross_episodes_per_direction": args.cross_episodes, "shield": args.shield}
     run_seed = config.get("seed")
     if isinstance(run_seed, int) and args.seed in (run_seed, run_seed + 1, run_seed + 2):
         out["seed_note"] = (f"seed {args.seed} is one the run (seed {run_seed}) used: "
@@ -123,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     pedestrians = [*presets.SUITE, "darts"]
     started = time.monotonic()
     suite = ev.evaluate_zoo_suite(zoo, preset, pedestrians, episodes=args.episodes,
-                                  seed=args.seed)
+                                  seed=args.seed, shield=args.shield)
     suite_s = time.monotonic() - started
     out["suite"] = {ped: suite_entry(by_model, shaped) for ped, by_model in suite.items()}
     mixture = out["suite"]["mixture"]
@@ -132,7 +138,8 @@ def main(argv: list[str] | None = None) -> int:
 
     started = time.monotonic()
     cross = crosseval.cross_evaluate_zoo(zoo, preset, episodes=args.cross_episodes,
-                                         seed=args.seed, pedestrian=cross_ped)
+                                         seed=args.seed, pedestrian=cross_ped,
+                                         shield=args.shield)
     cross_s = time.monotonic() - started
     out["cross"] = {"pedestrian": cross["pedestrian"], "policies": len(cross["policies"]),
                     "own_best_share": cross["own_best_share"],

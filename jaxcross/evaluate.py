@@ -4,10 +4,14 @@ is ``jaxcross.learn.evaluate``; ``jaxcross-evaluate`` is the same through ``jaxc
     python -m jaxcross.evaluate ZOO --preset paper --episodes 1000 --json OUT.json
     python -m jaxcross.evaluate ZOO --pedestrians suite,darts --json OUT.json --plot OUT.png
     python -m jaxcross.evaluate ZOO --cross --episodes 200 --json OUT.json --plot OUT.png
+    python -m jaxcross.evaluate ZOO --pedestrians suite --shield
+
+``--shield`` drives every model through the safety shield (``jaxcross.core.shield``): its
+greedy choice among the moves the pedestrian cannot turn into a collision on the same step.
 
 JSON (non-finite numbers as strings): every file has ``zoo``, ``preset``,
-``episodes_per_direction`` and ``seed``; then ``{"pedestrian", "models": {model: metrics}}``,
-``{"pedestrians": {pedestrian: {model: metrics}}}``, or the cross-evaluation's result
+``episodes_per_direction``, ``seed`` and ``shield``; then ``{"pedestrian", "models": {model:
+metrics}}``, ``{"pedestrians": {pedestrian: {model: metrics}}}``, or the cross-evaluation's result
 (``jaxcross.learn.crosseval.cross_evaluate_layers``).
 """
 
@@ -60,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--cross", action="store_true",
                         help="cross-evaluation: every policy under every variant's reward")
     parser.add_argument("--plot", type=Path, help="figure of --pedestrians or --cross (PNG)")
+    parser.add_argument("--shield", action="store_true",
+                        help="drive through the safety shield: no move the pedestrian could "
+                             "turn into a collision on the same step")
     return parser
 
 
@@ -95,19 +102,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     header = {"zoo": str(args.zoo), "preset": args.preset, "episodes_per_direction": episodes,
-              "seed": args.seed}
+              "seed": args.seed, "shield": args.shield}
     walkers = (", ".join(pedestrians) if pedestrians
                else args.pedestrian or f"the {args.preset} preset's own")
     print(f"zoo {args.zoo} ({len(zoo)} models)  preset {args.preset}  pedestrian {walkers}  "
           f"episodes {episodes} per direction  seed {args.seed}"
-          + ("  cross-evaluation" if args.cross else ""))
+          + ("  cross-evaluation" if args.cross else "") + ("  shielded" if args.shield else ""))
 
     if args.cross:
         from jaxcross.learn import crosseval
 
         try:
             result = crosseval.cross_evaluate_zoo(zoo, args.preset, episodes=episodes,
-                                                  seed=args.seed, pedestrian=args.pedestrian)
+                                                  seed=args.seed, pedestrian=args.pedestrian,
+                                                  shield=args.shield)
         except ValueError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
@@ -124,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
 
     if pedestrians:
         suite = evaluate_zoo_suite(zoo, args.preset, pedestrians, episodes=episodes,
-                                   seed=args.seed)
+                                   seed=args.seed, shield=args.shield)
         for name, by_model in suite.items():
             print(suite_summary(name, by_model, zoo.models))
         if args.json:
@@ -136,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     results = evaluate_zoo(zoo, args.preset, episodes=episodes, seed=args.seed,
-                           pedestrian=args.pedestrian)
+                           pedestrian=args.pedestrian, shield=args.shield)
     for name, r in results.items():
         print(f"{name:>16}  goal {r['goal_rate']:6.1%}  collision {r['collision_rate']:6.1%}  "
               f"timeout {r['timeout_rate']:6.1%}  return {r['mean_return']:10.2f}  "

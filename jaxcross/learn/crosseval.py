@@ -109,12 +109,13 @@ class CrossReturns(NamedTuple):
 
 def cross_returns(layers, shift, scale, params: EnvParams, table: VariantTable, *,
                   episodes: int = 200, seed: int = 0, horizon: int = HORIZON,
-                  models_per_batch: int = 16) -> CrossReturns:
-    """Stacked models played greedily in their stacked ``params`` (which set the pedestrian and
-    the episode length; the variants must share them), returns under every variant."""
+                  models_per_batch: int = 16, shield: bool = False) -> CrossReturns:
+    """Stacked models played greedily (through the safety shield with ``shield``) in their
+    stacked ``params`` (which set the pedestrian and the episode length; the variants must
+    share them), returns under every variant."""
     acc = rollout_layers(layers, shift, scale, params, episodes=episodes, seed=seed,
                          horizon=horizon, models_per_batch=models_per_batch,
-                         variant_reward=variant_step_rewards, variants=table)
+                         variant_reward=variant_step_rewards, variants=table, shield=shield)
     flat = lambda x: x.reshape(x.shape[0], -1, *x.shape[3:])  # noqa: E731
     returns = np.moveaxis(flat(acc["variant_returns"]), 2, 1)
     return CrossReturns(returns, flat(acc["return"]), flat(acc["collision"]), flat(acc["goal"]))
@@ -208,15 +209,16 @@ def _own_rank(mean: np.ndarray) -> np.ndarray:
 def cross_evaluate_layers(layers, shift, scale, params: EnvParams, names: Sequence[str],
                           thetas: Sequence, preset: str, *, episodes: int = 200, seed: int = 0,
                           horizon: int = HORIZON, models_per_batch: int = 16,
-                          z: float = Z_SIGNIFICANT) -> dict:
+                          z: float = Z_SIGNIFICANT, shield: bool = False) -> dict:
     """The cross-evaluation of stacked models: ``thetas[k]`` is model k's θ, None for the
-    fixed-reward model (a row for information only). Returns the JSON-ready result."""
+    fixed-reward model (a row for information only); ``shield``: driven through the safety
+    shield. Returns the JSON-ready result."""
     shaped = [k for k, t in enumerate(thetas) if t is not None]
     if not shaped:
         raise ValueError("the cross-evaluation needs at least one shaped model")
     table = variant_table(preset, [thetas[k] for k in shaped])
     cross = cross_returns(layers, shift, scale, params, table, episodes=episodes, seed=seed,
-                          horizon=horizon, models_per_batch=models_per_batch)
+                          horizon=horizon, models_per_batch=models_per_batch, shield=shield)
     index = np.asarray(shaped)
     stats = cross_statistics(cross.returns[index], cross.collided[index], z=z)
     policy_names = [names[k] for k in shaped]
@@ -254,14 +256,15 @@ def cross_evaluate_layers(layers, shift, scale, params: EnvParams, names: Sequen
 
 
 def cross_evaluate_zoo(zoo, preset: str, *, episodes: int = 200, seed: int = 0,
-                       pedestrian: str | None = None, z: float = Z_SIGNIFICANT) -> dict:
+                       pedestrian: str | None = None, z: float = Z_SIGNIFICANT,
+                       shield: bool = False) -> dict:
     """``cross_evaluate_layers`` for a loaded ``jaxcross.zoo.Zoo`` (the preset's own pedestrian,
     or a named one)."""
     layers, shift, scale = zoo_layers(zoo)
     params = params_for_models(zoo.models, preset, pedestrian, zoo.observes_motion)
     thetas = [m.theta if m.reward == "shaped" else None for m in zoo.models]
     result = cross_evaluate_layers(layers, shift, scale, params, zoo.names, thetas, preset,
-                                   episodes=episodes, seed=seed, z=z)
+                                   episodes=episodes, seed=seed, z=z, shield=shield)
     return {"pedestrian": pedestrian or "preset", **result}
 
 

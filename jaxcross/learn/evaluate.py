@@ -23,7 +23,10 @@ episodes of the closest rect gap between car and present pedestrian after each s
 touching), ``direction_changes`` (mean per episode of moves whose direction differs from the
 previous move's), ``goal_rate_by_direction``; with the adversarial check
 (``jaxcross.learn.escape``) also
-``dash_rate``, ``unavoidable_collision_rate`` and ``avoidable_collision_rate``.
+``dash_rate``, ``unavoidable_collision_rate`` and ``avoidable_collision_rate``. Driven through
+the safety shield (``jaxcross.core.shield``, ``shield=True``), ``shielded_episode_rate`` is the
+share of episodes in which the shield changed the network's action at least once and
+``shielded_step_share`` the share of all steps it changed (both 0 without the shield).
 
 The command line is ``python -m jaxcross.evaluate`` (``jaxcross/evaluate.py``).
 """
@@ -93,7 +96,7 @@ def _initial_acc(dtype, variants: int | None):
            "min_gap": jnp.asarray(jnp.inf, dtype),
            "direction_changes": izero, "last_direction": jnp.asarray(-1, jnp.int32),
            "dash": False, "dash_car": jnp.zeros(2, jnp.int32), "dash_ped": jnp.zeros(2, dtype),
-           "dash_time": izero}
+           "dash_time": izero, "shielded": izero}
     if variants is not None:
         acc["variant_returns"] = jnp.zeros(variants, dtype)
     return jax.tree.map(jnp.asarray, acc)
@@ -112,9 +115,11 @@ next refill, and each refill draws every lane's fresh episode, so refilling ever
 double the work of a step."""
 
 
-def _record(acc: dict, step: rollout.Step, variant_reward: Callable | None, variants) -> dict:
+def _record(acc: dict, step: rollout.Step, shielded, variant_reward: Callable | None,
+            variants) -> dict:
     """The per-episode accumulators (``_initial_acc``) after one ``rollout.play_step``: each
-    counts only a live step (a held, ended episode adds nothing)."""
+    counts only a live step (a held, ended episode adds nothing). ``shielded``: the safety
+    shield changed the driver's action on this step."""
     state, walked, state2, info, live = (step.before, step.walked, step.after.state,
                                          step.info, step.live)
     taken = info["action"]
@@ -151,6 +156,7 @@ def _record(acc: dict, step: rollout.Step, variant_reward: Callable | None, vari
         "dash_car": jnp.where(dash, state.car, acc["dash_car"]),
         "dash_ped": jnp.where(dash, state.ped, acc["dash_ped"]),
         "dash_time": jnp.where(dash, state.time, acc["dash_time"]),
+        "shielded": acc["shielded"] + count(shielded),
     }
     if variant_reward is not None:
         terms = (info["speed_term"], info["position_term"], info["steering_term"])
@@ -176,7 +182,8 @@ def _rollout(act: Callable, params: EnvParams, spawn, steps, horizon: int,
              variant_reward: Callable | None = None, variants=None, lanes: int | None = None):
     """One driver on every episode of both directions; per-episode accumulators with leading
     axes [2, episodes]. ``act(play, episode)`` gives the action of each step from the episode's
-    carry and its flat index (direction · episodes + episode). ``variant_reward(variants,
+    carry and its flat index (direction · episodes + episode), and whether the safety shield
+    changed it. ``variant_reward(variants,
     terms, collision=, offroad=, goal=, direction=)`` (a static function) adds each step's
     reward under every variant of ``variants`` to ``variant_returns`` [2, episodes, V].
 
@@ -201,8 +208,10 @@ def _rollout(act: Callable, params: EnvParams, spawn, steps, horizon: int,
     def body(episode: Episode, index) -> Episode:
         play = episode.play
         draws = steps_flat[index, jnp.minimum(play.t, steps_flat.shape[1] - 1)]
-        step = rollout.play_step(play, act(play, index), draws, params, stop=play.t >= horizon)
-        return Episode(step.after, _record(episode.acc, step, variant_reward, variants))
+        action, shielded = act(play, index)
+        step = rollout.play_step(play, action, draws, params, stop=play.t >= horizon)
+        return Episode(step.after, _record(episode.acc, step, shielded, variant_reward,
+                                           variants))
 
     def refill(pool: Pool) -> Pool:
         lane = jax.lax.fori_loop(0, REFILL_EVERY, lambda _, e: jax.vmap(body)(e, pool.index),
@@ -226,24 +235,26 @@ def _rollout(act: Callable, params: EnvParams, spawn, steps, horizon: int,
     return jax.tree.map(lambda x: x.reshape(2, episodes, *x.shape[1:]), done)
 
 
-def greedy(layers, shift, scale) -> Callable:
-    """``_rollout``'s driver for a Q-network: its greedy valid action."""
-    return lambda play, _: rollout.greedy_action(layers, shift, scale, play.obs)
+def greedy(layers, shift, scale, shield: bool = False) -> Callable:
+    """``_rollout``'s driver for a Q-network: its greedy valid action, shielded or not
+    (``rollout.greedy_choice``)."""
+    return lambda play, _: rollout.greedy_choice(layers, shift, scale, play.obs, shield)
 
 
 def planned(plans: jax.Array) -> Callable:
     """``_rollout``'s driver for fixed action sequences ``plans`` [2, episodes, horizon]."""
     flat = plans.reshape(-1, plans.shape[-1])
-    return lambda play, index: flat[index, jnp.minimum(play.t, flat.shape[1] - 1)]
+    return lambda play, index: (flat[index, jnp.minimum(play.t, flat.shape[1] - 1)],
+                                jnp.array(False))
 
 
-@functools.partial(jax.jit, static_argnames=("horizon", "variant_reward", "lanes"))
+@functools.partial(jax.jit, static_argnames=("horizon", "variant_reward", "lanes", "shield"))
 def _evaluate_batch(layers, shift, scale, params, spawn, steps, horizon: int,
-                    variant_reward=None, variants=None, lanes=None):
-    """One compiled program per (batch shapes, horizon, variant reward, lanes): reused by every
-    call, whichever pedestrian the params carry."""
-    rollout = lambda ls, p: _rollout(greedy(ls, shift, scale), p, spawn, steps,  # noqa: E731
-                                     horizon, variant_reward, variants, lanes)
+                    variant_reward=None, variants=None, lanes=None, shield=False):
+    """One compiled program per (batch shapes, horizon, variant reward, lanes, shield): reused
+    by every call, whichever pedestrian the params carry."""
+    rollout = lambda ls, p: _rollout(greedy(ls, shift, scale, shield), p, spawn,  # noqa: E731
+                                     steps, horizon, variant_reward, variants, lanes)
     return jax.vmap(rollout)(layers, params)
 
 
@@ -265,9 +276,10 @@ def _pad_rows(x: np.ndarray, *, start: int, stop: int, size: int) -> np.ndarray:
 def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1000,
                    seed: int = 0, horizon: int = HORIZON, models_per_batch: int = 16,
                    variant_reward: Callable | None = None, variants=None,
-                   lanes: int | None = None) -> dict:
+                   lanes: int | None = None, shield: bool = False) -> dict:
     """Per-episode accumulators of stacked models (every array with a leading model axis)
-    played greedily in stacked ``params``: numpy arrays [models, 2, episodes, ...]. Models go
+    played greedily in stacked ``params`` (through the safety shield with ``shield``): numpy
+    arrays [models, 2, episodes, ...]. Models go
     through in batches (rounded to a multiple of the device count, the model axis sharded
     across devices) to bound memory; each model's episodes in a pool of ``lanes``
     (``_rollout``)."""
@@ -289,7 +301,7 @@ def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1
         batch_layers = shard_models([(take(w), take(b)) for w, b in layers], mesh)
         batch_params = shard_models(jax.tree.map(take, params), mesh)
         acc = gather(_evaluate_batch(batch_layers, shift, scale, batch_params, spawn, steps,
-                                     horizon, variant_reward, variants, lanes))
+                                     horizon, variant_reward, variants, lanes, shield))
         parts.append(jax.tree.map(lambda x, k=stop - start: np.asarray(x[:k]), acc))
     return jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
 
@@ -330,6 +342,8 @@ def summarise(acc, *, time_limit=None) -> dict[str, float]:
         "min_gap_px": float(a["min_gap"][met].mean()) if met.any() else float("nan"),
         "direction_changes": float(a["direction_changes"].mean()),
         "goal_rate_by_direction": [float(x) for x in goal.mean(axis=1)],
+        "shielded_episode_rate": float((a["shielded"] > 0).mean()),
+        "shielded_step_share": _ratio(a["shielded"].sum(), a["steps"].sum()),
     }
     if time_limit is not None:
         unavoidable = unavoidable_collisions(a, time_limit)
@@ -341,12 +355,13 @@ def summarise(acc, *, time_limit=None) -> dict[str, float]:
 
 def evaluate_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1000,
                     seed: int = 0, horizon: int = HORIZON, models_per_batch: int = 16,
-                    dash_check: bool | None = None):
+                    dash_check: bool | None = None, shield: bool = False):
     """Evaluate stacked models (every array with a leading model axis) greedily in stacked
-    ``params``; returns one metrics dict per model (see the module docstring). ``dash_check``:
-    run the adversarial check of every collision (default: where the pedestrian may dart)."""
+    ``params``, through the safety shield with ``shield``; returns one metrics dict per model
+    (see the module docstring). ``dash_check``: run the adversarial check of every collision
+    (default: where the pedestrian may dart)."""
     acc = rollout_layers(layers, shift, scale, params, episodes=episodes, seed=seed,
-                         horizon=horizon, models_per_batch=models_per_batch)
+                         horizon=horizon, models_per_batch=models_per_batch, shield=shield)
     check = can_dart(params) if dash_check is None else np.full(len(acc["goal"]), dash_check)
     limits = np.asarray(params.time_limit)
     return [summarise(jax.tree.map(lambda x, i=i: x[i], acc),
@@ -362,13 +377,13 @@ def params_with_pedestrian(params: EnvParams, pedestrian: str) -> EnvParams:
 
 def evaluate_suite(layers, shift, scale, params: EnvParams, pedestrians: Sequence[str], *,
                    episodes: int = 1000, seed: int = 0, horizon: int = HORIZON,
-                   models_per_batch: int = 16) -> dict[str, list[dict]]:
+                   models_per_batch: int = 16, shield: bool = False) -> dict[str, list[dict]]:
     """Metrics per model for each named pedestrian (applied with ``with_pedestrian`` to every
     model's stacked ``params``), all on the same draw tables: {pedestrian: [metrics, ...]}.
     The darting pedestrian gets the adversarial check."""
     return {name: evaluate_layers(layers, shift, scale, params_with_pedestrian(params, name),
                                   episodes=episodes, seed=seed, horizon=horizon,
-                                  models_per_batch=models_per_batch)
+                                  models_per_batch=models_per_batch, shield=shield)
             for name in pedestrians}
 
 
@@ -405,21 +420,22 @@ def zoo_layers(zoo):
 
 
 def evaluate_zoo(zoo, preset: str, *, episodes: int = 1000, seed: int = 0,
-                 pedestrian: str | None = None) -> dict[str, dict]:
+                 pedestrian: str | None = None, shield: bool = False) -> dict[str, dict]:
     """Metrics per model name for a loaded ``jaxcross.zoo.Zoo``."""
     layers, shift, scale = zoo_layers(zoo)
     params = params_for_models(zoo.models, preset, pedestrian, zoo.observes_motion)
-    results = evaluate_layers(layers, shift, scale, params, episodes=episodes, seed=seed)
+    results = evaluate_layers(layers, shift, scale, params, episodes=episodes, seed=seed,
+                              shield=shield)
     return {m.name: r for m, r in zip(zoo.models, results, strict=True)}
 
 
 def evaluate_zoo_suite(zoo, preset: str, pedestrians: Sequence[str], *, episodes: int = 1000,
-                       seed: int = 0) -> dict[str, dict[str, dict]]:
+                       seed: int = 0, shield: bool = False) -> dict[str, dict[str, dict]]:
     """{pedestrian: {model name: metrics}} for a loaded zoo (``evaluate_suite``)."""
     layers, shift, scale = zoo_layers(zoo)
     params = params_for_models(zoo.models, preset, observe_motion=zoo.observes_motion)
     suite = evaluate_suite(layers, shift, scale, params, pedestrians, episodes=episodes,
-                           seed=seed)
+                           seed=seed, shield=shield)
     return {ped: {m.name: r for m, r in zip(zoo.models, rows, strict=True)}
             for ped, rows in suite.items()}
 

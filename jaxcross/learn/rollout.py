@@ -1,8 +1,9 @@
 """The one greedy episode step that every rollout of a trained car shares: the evaluation and
 best-weights selection (``jaxcross.learn.evaluate``), the cross-evaluation
 (``jaxcross.learn.crosseval``, through the evaluation) and the simulated sessions
-(``experiment.batch``). Each adds its own record of a step (accumulators, or a trajectory) on
-top, so what the car does and when an episode ends are defined once.
+(``experiment.batch``), with or without the safety shield (``greedy_choice``). Each adds its
+own record of a step (accumulators, or a trajectory) on top, so what the car does and when an
+episode ends are defined once.
 
 An episode's carry is ``Play``; ``play_step`` moves it one env step and holds the state of an
 episode that has ended, so a batch of episodes can run in lockstep under ``vmap``.
@@ -17,6 +18,7 @@ import jax.numpy as jnp
 
 from jaxcross.core import dynamics
 from jaxcross.core.env import advance, observe
+from jaxcross.core.shield import shield_mask
 from jaxcross.core.types import EnvParams, EnvState, Observation
 from jaxcross.learn import dqn
 from jaxcross.zoo.policy import mlp_q
@@ -47,9 +49,17 @@ def start(state: EnvState) -> Play:
     return Play(jnp.zeros((), jnp.int32), state, observe(state), jnp.array(False))
 
 
-def greedy_action(layers, shift, scale, obs: Observation) -> jax.Array:
-    """The model's greedy action among the valid ones."""
-    return dqn.masked_argmax(mlp_q(layers, shift, scale, obs.features), obs.action_mask)
+def greedy_choice(layers, shift, scale, obs: Observation, shield: bool = False):
+    """The model's greedy action among the valid ones, and whether the shield changed it:
+    with ``shield`` (static) the choice is among the actions ``jaxcross.core.shield`` keeps,
+    so it is the unshielded choice wherever that one is clear (ties go to the lowest id in
+    both)."""
+    q = mlp_q(layers, shift, scale, obs.features)
+    own = dqn.masked_argmax(q, obs.action_mask)
+    if not shield:
+        return own, jnp.array(False)
+    action = dqn.masked_argmax(q, shield_mask(obs.features, obs.action_mask))
+    return action, action != own
 
 
 def play_step(play: Play, action, draws, params: EnvParams, stop=False) -> Step:
