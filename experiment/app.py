@@ -202,7 +202,8 @@ class App:
                                    "Walk the pedestrian across when you are ready.",
                                    "press SPACE to start"))
         params = env_params(self.config, plan, self.zoo.observes_motion)
-        episode = live.LiveEpisode(params, self._driver(plan, live),
+        driver = self._driver(plan, live)
+        episode = live.LiveEpisode(params, driver,
                                    ped_control="keyboard", colour=plan.colour,
                                    direction=plan.direction, seed=plan.seed)
         trajectory, started, ended = self.show(
@@ -211,7 +212,8 @@ class App:
                                                           plan.trial, n))
         av, rt_av = self.show(screens.AvPage())
         stored = self.session.record(ratings, plan)
-        save_trial(self.store, plan, trajectory, stored, av, rt_safety, rt_av, started, ended)
+        save_trial(self.store, plan, trajectory, stored, av, rt_safety, rt_av, started, ended,
+                   shielded_steps=getattr(driver, "shielded_steps", 0))
 
     def _driver(self, plan: TrialPlan, live):
         if plan.trial_type == "human":
@@ -219,7 +221,7 @@ class App:
 
             return live.RecordedDriver(find(self.drives, plan.drive).actions, label=plan.model)
         network = self.zoo.fixed() if plan.trial_type == "fixed" else self.zoo.for_theta(plan.theta)
-        return live.ModelDriver(network, seed=plan.seed)
+        return live.ModelDriver(network, seed=plan.seed, shield=self.config.shield)
 
     def _close(self) -> None:
         if self.store is None:
@@ -236,8 +238,9 @@ def _linear_plan() -> TrialPlan:
 
 
 def save_trial(store, plan: TrialPlan, trajectory, ratings, av: int, rt_safety: float,
-               rt_av: float, started: str, ended: str) -> None:
-    """One trial's trajectory file and CSV row (the recording's end counts as a time-out)."""
+               rt_av: float, started: str, ended: str, shielded_steps: int = 0) -> None:
+    """One trial's trajectory file and CSV row (the recording's end counts as a time-out);
+    ``shielded_steps``: the steps on which the safety shield changed the car's action."""
     from experiment.raters import min_distance_px
 
     outcome = trajectory.outcome if trajectory.outcome in ("goal", "collision") else "timeout"
@@ -252,7 +255,7 @@ def save_trial(store, plan: TrialPlan, trajectory, ratings, av: int, rt_safety: 
         "ped_moves": [list(m) for m in trajectory.ped_moves], "outcome": outcome,
         "end": trajectory.outcome, "steps": trajectory.steps, "trial": plan.trial,
         "model": plan.model, "direction": plan.direction, "colour": plan.colour,
-        "pedestrian_control": "keyboard",
+        "pedestrian_control": "keyboard", "shielded_steps": int(shielded_steps),
     })
 
 

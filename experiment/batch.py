@@ -1,7 +1,8 @@
 """Batched trials for the simulated sessions: ``BatchRunner`` plays one trial per row, every
 row at once, in one jitted, vmapped ``lax.scan`` over the shared greedy episode step
 (``jaxcross.learn.rollout.play_step``, the step the evaluation uses), the car driven by that
-trial's zoo model (greedy, float32) or by a human recording, the pedestrian by the env's walker
+trial's zoo model (greedy, float32, through the safety shield where the session has it) or by a
+human recording, the pedestrian by the env's walker
 (``jaxcross.core.dynamics.walker_step``) in the participant's walking style, clamped to the
 screen as the keys are, with the participant's per-trial draws. The trajectories come back in
 the lab session's own format (``experiment.storage``)."""
@@ -41,6 +42,7 @@ class Record(NamedTuple):
     ped: Any  # the pedestrian's [left, top, present]
     action: Any  # the action taken
     live: Any  # bool: the step belongs to the trial
+    shielded: Any  # bool: the safety shield changed the model's action
 
 
 class BatchRunner:
@@ -49,16 +51,19 @@ class BatchRunner:
     Models: every zoo model in stack order; params: one per zoo model (its θ / reward, the
     preset, the step cap), plus the linear shaped params used by human-driven rows, all with the
     env's walker as pedestrian (clamped to the screen); each row walks in its own style
-    (``experiment.raters.Walker.vector``) with its own per-step draws (``Walker.draws``)."""
+    (``experiment.raters.Walker.vector``) with its own per-step draws (``Walker.draws``).
+    With ``shield`` the models drive through the safety shield (``jaxcross.core.shield``), and
+    each trajectory counts the steps on which it changed the model's action."""
 
-    def __init__(self, zoo, preset: str = "paper", max_steps: int | None = None, drives=()):
+    def __init__(self, zoo, preset: str = "paper", max_steps: int | None = None, drives=(),
+                 shield: bool = False):
         import jax
         import jax.numpy as jnp
 
         from jaxcross.core.presets import make_params, walker_params
         from jaxcross.core.types import stack_params
 
-        self.zoo = zoo
+        self.zoo, self.shield = zoo, bool(shield)
         self.index = {name: i for i, name in enumerate(zoo.names)}
         def walking(p):  # the walker's leaves; each row sets its own style in _prepare_rows
             return walker_params(cap_steps(p, max_steps), {}, clamp=True)
@@ -125,8 +130,9 @@ class BatchRunner:
             def body(trial: Trial, t):
                 play = trial.play
                 recorded = row.drive[jnp.minimum(t, row.drive.shape[0] - 1)]
-                action = jnp.where(rec_on, recorded,
-                                   rollout.greedy_action(row.layers, shift, scale, play.obs))
+                chosen, shielded = rollout.greedy_choice(row.layers, shift, scale, play.obs,
+                                                         self.shield)
+                action = jnp.where(rec_on, recorded, chosen)
                 out_of_drive = rec_on & (t >= row.drive_length)
                 step = rollout.play_step(play, action, dr[jnp.minimum(t, dr.shape[0] - 1)],
                                          row.params, stop=out_of_drive)
@@ -137,7 +143,8 @@ class BatchRunner:
                                     jnp.where(~play.done & out_of_drive, 3, trial.outcome))
                 features = step.after.obs.features  # the held obs only where not live
                 return Trial(step.after, outcome), Record(features[:2], features[8:11],
-                                                          info["action"], step.live)
+                                                          info["action"], step.live,
+                                                          ~rec_on & shielded)
 
             return jax.lax.scan(body, trial, t0 + jnp.arange(CHUNK))
 
@@ -187,7 +194,7 @@ class BatchRunner:
             pieces.append(record)
             if bool(np.all(np.asarray(trial.play.done))):
                 break
-        car, ped, actions, live = (np.concatenate([np.asarray(p[k]) for p in pieces], axis=1)
+        car, ped, actions, live, shielded = (np.concatenate([np.asarray(p[k]) for p in pieces], axis=1)
                                    for k in range(len(Record._fields)))
         outcome = np.asarray(trial.outcome)
         results: list[dict | None] = []
@@ -210,6 +217,7 @@ class BatchRunner:
                 "outcome": OUTCOME_CODES[code],
                 "end": ("goal", "collision", "timeout", "end_of_drive")[code],
                 "steps": steps,
+                "shielded_steps": int(shielded[i, :steps].sum()),
             })
         return results
 

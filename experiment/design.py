@@ -41,6 +41,11 @@ class SessionConfig:
     selector: str = "paper"
     """How adaptive trials choose the next model (``experiment.selectors.SELECTORS``): "paper"
     (Algorithm 1, Eq. 4) or "bayes" (a model of the participant's ratings)."""
+    shield: bool = False
+    """The zoo's cars drive through the safety shield (``jaxcross.core.shield``): each takes its
+    own choice among the moves the pedestrian cannot turn into a collision on the same step.
+    ``run`` and ``simulate`` turn it on unless ``--no-shield``; a session stored before it
+    existed ran without it, and resumes so. Recorded human drives are never shielded."""
 
     def __post_init__(self):
         object.__setattr__(self, "control_kinds", tuple(self.control_kinds))
@@ -66,6 +71,8 @@ class SessionConfig:
                              f"{self.max_steps!r}")
         if self.selector not in SELECTORS:
             raise ValueError(f"selector must be one of {SELECTORS}, not {self.selector!r}")
+        if not isinstance(self.shield, bool):
+            raise ValueError(f"shield must be true or false, not {self.shield!r}")
 
     @property
     def n_trials(self) -> int:
@@ -86,8 +93,11 @@ class SessionConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["control_kinds"] = list(self.control_kinds)
-        if d["selector"] == "paper":  # sessions stored before selectors existed stay resumable
+        # sessions stored before selectors and the shield existed stay resumable
+        if d["selector"] == "paper":
             del d["selector"]
+        if not d["shield"]:
+            del d["shield"]
         return d
 
     @classmethod
@@ -142,6 +152,10 @@ def add_design_arguments(parser: argparse.ArgumentParser) -> None:
                         help="bayes only: start each new participant's beliefs from the rated "
                              "adaptive trials of the earlier sessions in this folder (same zoo; "
                              "it may be --out; a resumed session keeps the prior it began with)")
+    parser.add_argument("--no-shield", action="store_true",
+                        help="let the zoo's cars drive without the safety shield (by default "
+                             "each takes its own choice among the moves the pedestrian cannot "
+                             "turn into a collision on the same step)")
 
 
 def design_from_args(args: argparse.Namespace) -> dict:
@@ -150,4 +164,5 @@ def design_from_args(args: argparse.Namespace) -> dict:
                 control_trial=args.control_trial,
                 control_kinds=tuple(k for k in args.controls.split(",") if k),
                 sliders="snapped" if args.snapped else "continuous",
-                preset=args.preset, max_steps=args.max_steps, selector=args.selector)
+                preset=args.preset, max_steps=args.max_steps, selector=args.selector,
+                shield=not args.no_shield)

@@ -44,6 +44,7 @@ import pygame  # noqa: E402
 from jaxcross.core import env  # noqa: E402
 from jaxcross.core.actions import NOOP, move_to_action  # noqa: E402
 from jaxcross.core.dynamics import PED_DRAWS  # noqa: E402
+from jaxcross.core.shield import shield_mask  # noqa: E402
 from jaxcross.core.types import DIRECTION_NAMES, PED_H, PED_W, SCREEN_H, SCREEN_W  # noqa: E402
 from jaxcross.view.render import WORLD_SIZE, Renderer, Scene  # noqa: E402
 
@@ -64,6 +65,7 @@ STEP_MOVED = jax.jit(env.step_with_pedestrian)
 RESET = jax.jit(env.reset_to)
 INITIAL = jax.jit(env.initial_state)
 OBSERVE = jax.jit(env.observe)
+SHIELD = jax.jit(shield_mask)
 
 
 def warm_up(params) -> None:
@@ -112,17 +114,30 @@ class KeyState:
 
 
 class ModelDriver:
-    """A zoo Q-network drives: greedy, or the original's softmax sampling (seeded)."""
+    """A zoo Q-network drives: greedy, or the original's softmax sampling (seeded); with
+    ``shield``, among the actions the safety shield (``jaxcross.core.shield``) keeps.
+    ``shielded_steps`` counts the steps on which the shield changed the greedy choice (softmax:
+    on which it narrowed the choice, since a sample has no unshielded twin)."""
 
-    def __init__(self, network, mode: str = "greedy", seed: int = 0, label: str | None = None):
+    def __init__(self, network, mode: str = "greedy", seed: int = 0, label: str | None = None,
+                 shield: bool = False):
         if mode not in ("greedy", "softmax"):
             raise ValueError(f"mode must be 'greedy' or 'softmax', not {mode!r}")
-        self.network, self.mode = network, mode
+        self.network, self.mode, self.shield = network, mode, bool(shield)
         self.rng = np.random.default_rng(seed)
         self.label = label or getattr(network, "name", "model")
+        self.shielded_steps = 0
 
     def action(self, features, mask, keys) -> int:
-        return int(self.network.act(features, mask, mode=self.mode, rng=self.rng))
+        if not self.shield:
+            return int(self.network.act(features, mask, mode=self.mode, rng=self.rng))
+        clear = np.asarray(SHIELD(jnp.asarray(features, jnp.float32), jnp.asarray(mask, bool)))
+        action = int(self.network.act(features, clear, mode=self.mode, rng=self.rng))
+        if self.mode == "softmax":
+            self.shielded_steps += int(not np.array_equal(clear, np.asarray(mask, bool)))
+        else:
+            self.shielded_steps += int(action != int(self.network.act(features, mask)))
+        return action
 
 
 class RecordedDriver:

@@ -77,6 +77,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "mixture (default: the preset's own)")
     parser.add_argument("--policy", choices=("greedy", "softmax"), default="greedy",
                         help="greedy argmax, or the original study's softmax sampling")
+    parser.add_argument("--shield", action="store_true",
+                        help="drive through the safety shield, as the experiment's sessions do "
+                             "unless --no-shield: no move the pedestrian could turn into a "
+                             "collision on the same step")
     parser.add_argument("--episodes", type=int, default=1,
                         help="episodes to play or save, one after another (1)")
     parser.add_argument("--seed", type=int, default=0,
@@ -173,9 +177,10 @@ def _model_episode(args, network, info, params, seed, direction, colour):
     """One model's LiveEpisode (the same for a single replay and each panel of a comparison)."""
     from experiment import live
 
-    label = {"model": info.name, "theta": info.theta, "policy": args.policy}
+    label = {"model": info.name, "theta": info.theta, "policy": args.policy,
+             "shield": args.shield}
     return live.LiveEpisode(
-        params, live.ModelDriver(network, args.policy, seed, info.name),
+        params, live.ModelDriver(network, args.policy, seed, info.name, shield=args.shield),
         args.pedestrian or "random", colour, direction, seed,
         overlay=label if args.overlay else None)
 

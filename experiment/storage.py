@@ -258,7 +258,7 @@ class SessionStore:
             if meta.get(key) != identity[key]:
                 raise SessionMismatchError(
                     f"session {self.participant!r} in {self.folder} was started with another "
-                    f"{key} ({_short(meta.get(key))} vs now {_short(identity[key])}); resume "
+                    f"{key} ({_difference(meta.get(key), identity[key])}); resume "
                     f"it with the same settings or use another participant ID")
         self.trajectory_dir.mkdir(exist_ok=True)
         for stale in self.trajectory_dir.glob(".*.tmp"):
@@ -360,6 +360,18 @@ def _write_all(fd: int, data: bytes) -> None:
     while view:
         n = os.write(fd, view)
         view = view[n:]
+
+
+def _difference(stored, now) -> str:
+    """What differs between a stored and a new identity value: the keys of two mappings that
+    differ (a key absent from one shows as "unset"), else both values, shortened."""
+    if isinstance(stored, Mapping) and isinstance(now, Mapping):
+        def shown(d, k):
+            return _short(d[k]) if k in d else "unset"
+
+        keys = sorted(k for k in {*stored, *now} if stored.get(k) != now.get(k))
+        return "; ".join(f"{k}: {shown(stored, k)} vs now {shown(now, k)}" for k in keys)
+    return f"{_short(stored)} vs now {_short(now)}"
 
 
 def _short(value) -> str:

@@ -173,7 +173,10 @@ def test_config_validation_and_round_trip():
     c = SessionConfig(blocks=2, trials_per_block=4, control_trial=3, sliders="snapped", seed=9,
                       control_kinds=["fixed"], max_steps=50)
     assert SessionConfig.from_dict(c.to_dict()) == c
-    for bad in (dict(blocks=0), dict(control_trial=11), dict(sliders="x"), dict(seed=-1),
+    shielded = SessionConfig(shield=True)
+    assert shielded.to_dict()["shield"] is True and "shield" not in SessionConfig().to_dict()
+    assert SessionConfig.from_dict(shielded.to_dict()) == shielded
+    for bad in (dict(blocks=0), dict(shield="yes"), dict(control_trial=11), dict(sliders="x"), dict(seed=-1),
                 dict(control_kinds=("robot",)), dict(preset="nope"), dict(max_steps=0)):
         with pytest.raises(ValueError):
             SessionConfig(**bad)

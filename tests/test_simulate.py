@@ -310,3 +310,60 @@ def test_sigkill_at_random_moments_then_restart_keeps_every_trial_once(tiny_zoo,
         assert a == b
     runs = json.loads(meta_path.read_text())["runs"]  # kills before the session existed log none
     assert 3 <= len(runs) <= kills + 1 and max(r["first_trial"] for r in runs) > 2
+
+
+def straight_zoo(run_dir: Path) -> Path:
+    """``build_zoo``'s zoo with every model driving straight for its goal at 3 px a step: on
+    the keyboard spawn's column such cars meet the walkers where the shield has work."""
+    zoo = build_zoo(run_dir / "random")
+    weights = {k: np.zeros_like(v) for k, v in zoo_mod.load(zoo).weights.items()}
+    weights["layer0.weight"][:, 0, 12] = 1.0  # hidden 0 = relu((goal x − 300) / 300)
+    weights["layer1.weight"][:, 22, 0], weights["layer1.weight"][:, 18, 0] = 1.0, -1.0
+    weights["layer1.bias"][:] = -10.0
+    weights["layer1.bias"][:, 22], weights["layer1.bias"][:, 18] = 0.0, 0.5
+    manifest = json.loads((zoo / zoo_mod.MANIFEST_FILE).read_text())
+    zoo_mod.save(run_dir / "straight", weights, manifest["models"],
+                 network=manifest["network"], env={"preset": "paper"})
+    return run_dir / "straight"
+
+
+@pytest.fixture(scope="module")
+def shielded(tmp_path_factory):
+    """``PLANS`` batched with straight-driving cars, unshielded and through the safety shield,
+    every pedestrian walking straight up from the start: (zoo, unshielded trajectories,
+    shielded ones)."""
+    zoo = zoo_mod.load(straight_zoo(tmp_path_factory.mktemp("straight")))
+    raters = simulated_raters(len(PLANS))
+    styles = np.stack([Walker(delay=0, duty=1.0).vector() for _ in raters])
+    got = []
+    for shield in (False, True):
+        runner = BatchRunner(zoo, "paper", None, default_human_drives(), shield=shield)
+        draws = np.stack([r.walk_draws(1, runner.horizon) for r in raters])
+        got.append(runner.run(PLANS, styles, draws))
+    return zoo, *got
+
+
+def test_shielded_batched_episodes_equal_the_shielded_live_loop(shielded):
+    """Through the shield, the batch's cars still equal the live loop's, step for step, and
+    both count the same steps on which the shield changed the model's action; human drives
+    are never shielded, and an unshielded batch counts none."""
+    from experiment import live
+
+    zoo, unshielded, got = shielded
+    config = SessionConfig(shield=True)
+    for plan, out, raw in zip(PLANS, got, unshielded, strict=True):
+        assert raw["shielded_steps"] == 0
+        if plan.trial_type == "human":
+            assert out == raw
+            continue
+        policy = live.ModelDriver(zoo.model(plan.model), shield=True)
+        path = np.asarray(out["pedestrian"], float)
+        ep = live.LiveEpisode(env_params(config, plan), policy,
+                              ped_control=[tuple(m) for m in np.diff(path, axis=0)],
+                              direction=plan.direction)
+        while not ep.done:
+            ep.tick()
+        assert out["actions"] == ep.trajectory.actions and out["end"] == ep.trajectory.outcome
+        assert out["shielded_steps"] == policy.shielded_steps
+        if raw["end"] == "collision":  # a straight car hits this walker unless shielded
+            assert out["end"] != "collision" and out["shielded_steps"] > 0

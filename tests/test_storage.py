@@ -173,6 +173,19 @@ def test_resume_with_another_zoo_or_config_is_refused(tmp_path):
                       zoo_sha256=SHA, drives=DRIVES)
 
 
+def test_a_session_stored_without_the_shield_refuses_it_on_resume_naming_it(tmp_path):
+    """A session started without the safety shield (as every session before it existed) and
+    resumed with it: the error names the setting, not a truncated dump of the design."""
+    import dataclasses
+
+    _run(tmp_path, 2, np.random.default_rng(0), finish=False)
+    with pytest.raises(SessionMismatchError, match=r"config \(shield: unset vs now true\)"):
+        start_session(tmp_path, "P1", dataclasses.replace(CONFIG, shield=True),
+                      zoo_sha256=SHA, drives=DRIVES)
+    store, _ = start_session(tmp_path, "P1", CONFIG, zoo_sha256=SHA, drives=DRIVES)
+    store.close()
+
+
 def test_a_second_process_on_the_same_session_is_refused(tmp_path):
     store, _ = start_session(tmp_path, "P1", CONFIG, zoo_sha256=SHA, drives=DRIVES)
     with store, pytest.raises(StorageError, match="another process"):
