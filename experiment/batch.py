@@ -194,8 +194,9 @@ class BatchRunner:
             pieces.append(record)
             if bool(np.all(np.asarray(trial.play.done))):
                 break
-        car, ped, actions, live, shielded = (np.concatenate([np.asarray(p[k]) for p in pieces], axis=1)
-                                   for k in range(len(Record._fields)))
+        car, ped, actions, live, shielded = (
+            np.concatenate([np.asarray(p[k]) for p in pieces], axis=1)
+            for k in range(len(Record._fields)))
         outcome = np.asarray(trial.outcome)
         results: list[dict | None] = []
         for i, plan in enumerate(plans):

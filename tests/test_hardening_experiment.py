@@ -379,7 +379,7 @@ def test_item8_evaluate_checks_its_outputs_before_evaluating(run, tmp_path, targ
 def test_item11_evaluate_prints_a_header_and_a_summary_line(run, monkeypatch, capsys):
     from jaxcross import evaluate
 
-    def fake_evaluate_zoo(zoo, preset, *, episodes, seed, pedestrian):
+    def fake_evaluate_zoo(zoo, preset, *, episodes, seed, pedestrian, shield):
         rates = {"fixed": (0.5, 0.3), "1.0_1.0_1.0": (0.95, 0.01), "0.33_0.5_3.0": (0.8, 0.0)}
         return {m.name: {"goal_rate": rates[m.name][0], "collision_rate": rates[m.name][1],
                          "timeout_rate": 1 - sum(rates[m.name]), "mean_return": -1.0,

@@ -176,8 +176,9 @@ def test_config_validation_and_round_trip():
     shielded = SessionConfig(shield=True)
     assert shielded.to_dict()["shield"] is True and "shield" not in SessionConfig().to_dict()
     assert SessionConfig.from_dict(shielded.to_dict()) == shielded
-    for bad in (dict(blocks=0), dict(shield="yes"), dict(control_trial=11), dict(sliders="x"), dict(seed=-1),
-                dict(control_kinds=("robot",)), dict(preset="nope"), dict(max_steps=0)):
+    for bad in (dict(blocks=0), dict(shield="yes"), dict(control_trial=11), dict(sliders="x"),
+                dict(seed=-1), dict(control_kinds=("robot",)), dict(preset="nope"),
+                dict(max_steps=0)):
         with pytest.raises(ValueError):
             SessionConfig(**bad)
     with pytest.raises(ValueError, match="human drive"):
