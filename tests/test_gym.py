@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import gymnasium as gym
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
@@ -343,3 +344,35 @@ def test_one_compile_serves_every_preset_theta_and_reward():
         other.reset(seed=1)
         other.step(3)
     assert (jgym.kernels.RESET._cache_size(), jgym.kernels.STEP._cache_size()) == sizes
+
+
+def _drive_straight_shielded(env_or_envs, steps: int, vector: bool):
+    """Drive right at full speed where the mask allows it (else the lowest allowed action),
+    checking every mask against the shield of the raw observation; the steps it narrowed."""
+    from jaxcross.core.shield import shield_mask
+
+    obs, info = env_or_envs.reset(seed=3, options={"direction": 0})
+    narrowed = 0
+    for _ in range(steps):
+        mask = info["action_mask"].astype(bool)
+        rows = np.atleast_2d(obs)
+        plain = np.stack([hand_mask(*o[:2]) for o in rows])
+        want = np.stack([np.asarray(shield_mask(jnp.asarray(o), jnp.asarray(m)))
+                         for o, m in zip(rows, plain, strict=True)])
+        np.testing.assert_array_equal(np.atleast_2d(mask), want)
+        np.testing.assert_array_equal(np.atleast_2d(env_or_envs.action_masks()), want)
+        narrowed += int((want != plain).any())
+        pick = np.where(want[:, 22], 22, want.argmax(axis=1))
+        obs, _, terminated, truncated, info = env_or_envs.step(pick if vector else int(pick[0]))
+        if not vector and (terminated or truncated):
+            obs, info = env_or_envs.reset(options={"direction": 0})
+    return narrowed
+
+
+def test_shield_narrows_the_masks_of_both_envs_as_the_core_shield_does():
+    env = gym.make(ENV_ID, preset="paper", shield=True).unwrapped
+    assert _drive_straight_shielded(env, 300, vector=False) > 0
+    envs = gym.make_vec(ENV_ID, num_envs=4, preset="paper", shield=True)
+    assert _drive_straight_shielded(envs, 150, vector=True) > 0
+    with pytest.raises(ValueError, match="shield must be True or False"):
+        gym.make(ENV_ID, shield="yes")

@@ -10,12 +10,25 @@ import numpy as np
 from jaxcross.core import env as core
 from jaxcross.core.draws import uniform
 from jaxcross.core.dynamics import PED_DRAWS
+from jaxcross.core.shield import shield_mask
+from jaxcross.core.types import OBS_SIZE
 
 DRAW_BLOCK = 256  # a single env draws its pedestrian's randomness this many steps at a time
 FLOAT_INFO = ("speed_term", "position_term", "steering_term")
 BOOL_INFO = ("goal", "collision", "offroad", "timeout", "valid_action")
 INT_INFO = (*BOOL_INFO, "action")
 INFO_KEYS = (*INT_INFO, *FLOAT_INFO)
+
+
+_SHIELD = jax.jit(jax.vmap(shield_mask))
+
+
+def shielded_masks(features, mask) -> np.ndarray:
+    """Host action masks (bool [..., 25]) narrowed by the safety shield
+    (``jaxcross.core.shield``), from the raw observations ``features`` [..., 14]."""
+    mask = np.asarray(mask, bool)
+    flat = np.asarray(features, np.float32).reshape(-1, OBS_SIZE)
+    return np.asarray(_SHIELD(flat, mask.reshape(-1, mask.shape[-1]))).reshape(mask.shape)
 
 
 def seed_to_key(seed: int) -> jax.Array:

@@ -20,6 +20,7 @@ from jaxcross.gym.kernels import (
     RESET,
     STEP,
     seed_to_key,
+    shielded_masks,
 )
 from jaxcross.gym.spaces import (
     box_space,
@@ -38,7 +39,7 @@ class CrossingEnv(gymnasium.Env):
 
     def __init__(self, preset: str = "paper", theta=(0, 0, 0), reward: str = "shaped",
                  render_mode: str | None = None, direction: int | None = None,
-                 scaled: bool = False):
+                 scaled: bool = False, shield: bool = False):
         self.params = make_params(preset, theta, reward)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
@@ -47,6 +48,7 @@ class CrossingEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.direction = check_direction(direction, "CrossingEnv")
         self.scaled = check_flag(scaled, "scaled")
+        self.shield = check_flag(shield, "shield")
         self.observation_space = box_space(self.scaled)
         self.action_space = spaces.Discrete(NUM_ACTIONS)
         self._key: jax.Array | None = None
@@ -74,6 +76,7 @@ class CrossingEnv(gymnasium.Env):
             (obs.features, obs.action_mask, self._state.direction, draws))
         self._next_draw = 0
         self._episode_direction = int(episode_direction)
+        mask = self._shielded(features, mask)
         self._set_obs(features, mask)
         self._ped_velocity, self._frame = np.array(frames.START_VELOCITY), 0
         info = {"action_mask": mask.astype(np.int8), "direction": self._episode_direction}
@@ -93,7 +96,7 @@ class CrossingEnv(gymnasium.Env):
         self._state, floats, ints = STEP(self._state, action, draw, self.params)
         floats, ints = jax.device_get((floats, ints))
         features, reward = floats[:OBS_SIZE].astype(np.float32), floats[OBS_SIZE]
-        mask, flags = ints[:NUM_ACTIONS], ints[NUM_ACTIONS:]
+        mask, flags = self._shielded(features, ints[:NUM_ACTIONS]), ints[NUM_ACTIONS:]
         self._ped_velocity = frames.ped_velocity(self._obs, features, self._ped_velocity)
         self._set_obs(features, mask)
         self._frame += 1
@@ -112,6 +115,9 @@ class CrossingEnv(gymnasium.Env):
         if self._mask is None:
             raise gymnasium.error.ResetNeeded("call reset() before action_masks()")
         return self._mask.copy()
+
+    def _shielded(self, features, mask) -> np.ndarray:
+        return shielded_masks(features, mask) if self.shield else mask
 
     def _set_obs(self, features, mask) -> None:
         self._obs, self._mask = np.array(features), np.array(mask, dtype=bool)

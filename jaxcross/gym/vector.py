@@ -15,7 +15,13 @@ from gymnasium.vector.utils import batch_space
 from jaxcross.core.presets import make_params
 from jaxcross.core.types import GOAL_POINT, NUM_ACTIONS, RIGHT_TO_LEFT
 from jaxcross.gym import frames
-from jaxcross.gym.kernels import INFO_KEYS, VECTOR_RESET, VECTOR_STEP, seed_to_key
+from jaxcross.gym.kernels import (
+    INFO_KEYS,
+    VECTOR_RESET,
+    VECTOR_STEP,
+    seed_to_key,
+    shielded_masks,
+)
 from jaxcross.gym.spaces import (
     box_space,
     check_actions,
@@ -34,7 +40,7 @@ class CrossingVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int, preset: str = "paper", theta=(0, 0, 0),
                  reward: str = "shaped", direction: int | None = None,
-                 render_mode: str | None = None, scaled: bool = False):
+                 render_mode: str | None = None, scaled: bool = False, shield: bool = False):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or (
                 num_envs < 1):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
@@ -48,6 +54,7 @@ class CrossingVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.direction = check_direction(direction, "CrossingVectorEnv")
         self.scaled = check_flag(scaled, "scaled")
+        self.shield = check_flag(shield, "shield")
         self.single_observation_space = box_space(self.scaled)
         self.single_action_space = spaces.Discrete(NUM_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -82,6 +89,7 @@ class CrossingVectorEnv(VectorEnv):
         direction = reset_direction(options, self.direction)
         obs, self._states = VECTOR_RESET(keys, self.params, np.int32(direction))
         features, mask = jax.device_get((obs.features, obs.action_mask))
+        mask = self._shielded(features, mask)
         self._mask = np.array(mask, dtype=bool)
         self._track(np.array(features), np.ones(self.num_envs, bool))
         info = self._with_masks({"action_mask": mask.astype(np.int8)})
@@ -95,6 +103,7 @@ class CrossingVectorEnv(VectorEnv):
             self._key, self._states, actions, self.params, np.int32(self.direction))
         features, mask, reward, terminated, truncated, info = jax.device_get(
             (obs.features, obs.action_mask, reward, terminated, truncated, info))
+        mask = self._shielded(features, mask)
         self._mask = np.array(mask, dtype=bool)
         done = terminated | truncated
         self._track(np.array(features), done)
@@ -103,7 +112,8 @@ class CrossingVectorEnv(VectorEnv):
         out["action_mask"] = mask.astype(np.int8)
         out = self._with_masks(out)
         final_info = {key: info[key] for key in INFO_KEYS}
-        final_info["action_mask"] = np.asarray(final.action_mask).astype(np.int8)
+        final_info["action_mask"] = self._shielded(final.features,
+                                                   final.action_mask).astype(np.int8)
         out["final_obs"] = handed_out(final.features, self.scaled)
         out["_final_obs"] = done.copy()
         out["final_info"] = self._with_masks(final_info, done)
@@ -140,6 +150,9 @@ class CrossingVectorEnv(VectorEnv):
         if self._mask is None:
             raise gymnasium.error.ResetNeeded("call reset() before action_masks()")
         return self._mask.copy()
+
+    def _shielded(self, features, mask) -> np.ndarray:
+        return shielded_masks(features, mask) if self.shield else np.asarray(mask)
 
     def _with_masks(self, info: dict, present=None) -> dict:
         """Gymnasium's vector-info convention: ``_key`` says which envs ``key`` is valid for."""
