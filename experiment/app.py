@@ -213,7 +213,7 @@ class App:
         av, rt_av = self.show(screens.AvPage())
         stored = self.session.record(ratings, plan)
         save_trial(self.store, plan, trajectory, stored, av, rt_safety, rt_av, started, ended,
-                   shielded_steps=getattr(driver, "shielded_steps", 0))
+                   shielded_steps=driver.shielded_steps)
 
     def _driver(self, plan: TrialPlan, live):
         if plan.trial_type == "human":

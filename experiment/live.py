@@ -141,7 +141,10 @@ class ModelDriver:
 
 
 class RecordedDriver:
-    """Plays back a recorded action list; None (episode over) once it runs out."""
+    """Plays back a recorded action list; None (episode over) once it runs out. A recording is
+    never shielded."""
+
+    shielded_steps = 0
 
     def __init__(self, actions: Sequence[int], label: str = "recorded drive"):
         self.actions = [int(a) for a in actions]

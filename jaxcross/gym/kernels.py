@@ -23,10 +23,12 @@ INFO_KEYS = (*INT_INFO, *FLOAT_INFO)
 _SHIELD = jax.jit(jax.vmap(shield_mask))
 
 
-def shielded_masks(features, mask) -> np.ndarray:
-    """Host action masks (bool [..., 25]) narrowed by the safety shield
-    (``jaxcross.core.shield``), from the raw observations ``features`` [..., 14]."""
+def handed_masks(features, mask, shield: bool) -> np.ndarray:
+    """Host action masks (bool [..., 25]) as handed out: with ``shield``, narrowed by the
+    safety shield (``jaxcross.core.shield``) from the raw observations ``features`` [..., 14]."""
     mask = np.asarray(mask, bool)
+    if not shield:
+        return mask
     flat = np.asarray(features, np.float32).reshape(-1, OBS_SIZE)
     return np.asarray(_SHIELD(flat, mask.reshape(-1, mask.shape[-1]))).reshape(mask.shape)
 

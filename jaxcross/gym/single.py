@@ -19,8 +19,8 @@ from jaxcross.gym.kernels import (
     FLOAT_INFO,
     RESET,
     STEP,
+    handed_masks,
     seed_to_key,
-    shielded_masks,
 )
 from jaxcross.gym.spaces import (
     box_space,
@@ -76,7 +76,7 @@ class CrossingEnv(gymnasium.Env):
             (obs.features, obs.action_mask, self._state.direction, draws))
         self._next_draw = 0
         self._episode_direction = int(episode_direction)
-        mask = self._shielded(features, mask)
+        mask = handed_masks(features, mask, self.shield)
         self._set_obs(features, mask)
         self._ped_velocity, self._frame = np.array(frames.START_VELOCITY), 0
         info = {"action_mask": mask.astype(np.int8), "direction": self._episode_direction}
@@ -96,7 +96,7 @@ class CrossingEnv(gymnasium.Env):
         self._state, floats, ints = STEP(self._state, action, draw, self.params)
         floats, ints = jax.device_get((floats, ints))
         features, reward = floats[:OBS_SIZE].astype(np.float32), floats[OBS_SIZE]
-        mask, flags = self._shielded(features, ints[:NUM_ACTIONS]), ints[NUM_ACTIONS:]
+        mask, flags = handed_masks(features, ints[:NUM_ACTIONS], self.shield), ints[NUM_ACTIONS:]
         self._ped_velocity = frames.ped_velocity(self._obs, features, self._ped_velocity)
         self._set_obs(features, mask)
         self._frame += 1
@@ -115,9 +115,6 @@ class CrossingEnv(gymnasium.Env):
         if self._mask is None:
             raise gymnasium.error.ResetNeeded("call reset() before action_masks()")
         return self._mask.copy()
-
-    def _shielded(self, features, mask) -> np.ndarray:
-        return shielded_masks(features, mask) if self.shield else mask
 
     def _set_obs(self, features, mask) -> None:
         self._obs, self._mask = np.array(features), np.array(mask, dtype=bool)

@@ -19,8 +19,8 @@ from jaxcross.gym.kernels import (
     INFO_KEYS,
     VECTOR_RESET,
     VECTOR_STEP,
+    handed_masks,
     seed_to_key,
-    shielded_masks,
 )
 from jaxcross.gym.spaces import (
     box_space,
@@ -89,7 +89,7 @@ class CrossingVectorEnv(VectorEnv):
         direction = reset_direction(options, self.direction)
         obs, self._states = VECTOR_RESET(keys, self.params, np.int32(direction))
         features, mask = jax.device_get((obs.features, obs.action_mask))
-        mask = self._shielded(features, mask)
+        mask = handed_masks(features, mask, self.shield)
         self._mask = np.array(mask, dtype=bool)
         self._track(np.array(features), np.ones(self.num_envs, bool))
         info = self._with_masks({"action_mask": mask.astype(np.int8)})
@@ -103,7 +103,7 @@ class CrossingVectorEnv(VectorEnv):
             self._key, self._states, actions, self.params, np.int32(self.direction))
         features, mask, reward, terminated, truncated, info = jax.device_get(
             (obs.features, obs.action_mask, reward, terminated, truncated, info))
-        mask = self._shielded(features, mask)
+        mask = handed_masks(features, mask, self.shield)
         self._mask = np.array(mask, dtype=bool)
         done = terminated | truncated
         self._track(np.array(features), done)
@@ -112,8 +112,8 @@ class CrossingVectorEnv(VectorEnv):
         out["action_mask"] = mask.astype(np.int8)
         out = self._with_masks(out)
         final_info = {key: info[key] for key in INFO_KEYS}
-        final_info["action_mask"] = self._shielded(final.features,
-                                                   final.action_mask).astype(np.int8)
+        final_info["action_mask"] = handed_masks(final.features, final.action_mask,
+                                                 self.shield).astype(np.int8)
         out["final_obs"] = handed_out(final.features, self.scaled)
         out["_final_obs"] = done.copy()
         out["final_info"] = self._with_masks(final_info, done)
@@ -150,9 +150,6 @@ class CrossingVectorEnv(VectorEnv):
         if self._mask is None:
             raise gymnasium.error.ResetNeeded("call reset() before action_masks()")
         return self._mask.copy()
-
-    def _shielded(self, features, mask) -> np.ndarray:
-        return shielded_masks(features, mask) if self.shield else np.asarray(mask)
 
     def _with_masks(self, info: dict, present=None) -> dict:
         """Gymnasium's vector-info convention: ``_key`` says which envs ``key`` is valid for."""
