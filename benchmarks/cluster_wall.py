@@ -121,18 +121,21 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def compare(flags: list[str], scratch: Path) -> dict:
+def compare(flags: list[str], scratch: Path, unpinned: bool = False) -> dict:
     logs = [scratch / f"{name}.log" for name in ("one", "two0", "two1")]
     one_wall, one = _run([_start([*flags, "--out", str(scratch / "one")], 2, None, logs[0])],
                          logs[:1])
-    coords = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2"]
-    two = [_start([*flags, "--out", str(scratch / "two"), *coords, "--process-id", str(k)], 1,
-                  str(k), logs[1 + k]) for k in range(2)]
-    two_wall, two_timelines = _run(two, logs[1:])
-    return {"flags": flags, "cores": os.cpu_count(),
-            "one_process_two_devices": {"wall_s": round(one_wall, 1), "process": one[0]},
-            "two_pinned_processes": {"wall_s": round(two_wall, 1),
-                                     "processes": two_timelines}}
+    out = {"flags": flags, "cores": os.cpu_count(),
+           "one_process_two_devices": {"wall_s": round(one_wall, 1), "process": one[0]}}
+    for pinned in (True, False) if unpinned else (True,):
+        name = "pinned" if pinned else "unpinned"
+        coords = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2"]
+        two = [_start([*flags, "--out", str(scratch / name), *coords, "--process-id", str(k)],
+                      1, str(k) if pinned else None, logs[1 + k]) for k in range(2)]
+        two_wall, two_timelines = _run(two, logs[1:])
+        out[f"two_{name}_processes"] = {"wall_s": round(two_wall, 1),
+                                        "processes": two_timelines}
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -141,13 +144,15 @@ def main(argv: list[str] | None = None) -> int:
         return _worker(argv[2:] if argv[1:2] == ["--"] else argv[1:])
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("train_flags", nargs="*", help="train.py flags (after --)")
+    parser.add_argument("--unpinned", action="store_true",
+                        help="also run the two processes unpinned (both free to use every core)")
     args = parser.parse_args(argv)
     # Flags after CUT's: a repeated train.py flag takes its last value, so they replace or add.
     flags = [] if args.train_flags == ["--default"] else [*CUT, *args.train_flags]
     if shutil.which("taskset") is None or (os.cpu_count() or 1) < 2:
         raise SystemExit("needs Linux's taskset and at least 2 cores")
     with tempfile.TemporaryDirectory(prefix="jaxcross-cluster-wall-") as scratch:
-        print(json.dumps(compare(flags, Path(scratch)), indent=1))
+        print(json.dumps(compare(flags, Path(scratch), args.unpinned), indent=1))
     return 0
 
 

@@ -141,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
 
     import jax
 
+    if coords is not None:
+        cluster.share_compilations()
     from jaxcross.learn.pipeline import train_zoo
     from jaxcross.learn.runner import CheckpointError, is_writer, prune_checkpoints
     from jaxcross.view.plots import plot_run

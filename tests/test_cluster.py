@@ -4,7 +4,10 @@ zoo that one process trains."""
 
 from __future__ import annotations
 
+import os
 import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -118,3 +121,43 @@ def test_a_killed_process_and_a_resume_of_both_finish_the_same_zoo(tmp_path, sma
     assert (run_dir / "checkpoints" / "finetune").is_dir()
     finished(_two_processes(run_dir, "--resume"))
     _assert_same_zoo(run_dir, small_zoo)
+
+
+SHARED_PROGRAM = """
+import logging, sys
+import numpy as np
+from jaxcross.learn import cluster
+cluster.join(cluster.coordinates(sys.argv[1], 2, int(sys.argv[2])))
+shared = cluster.share_compilations()
+import jax, jax.numpy as jnp
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+said = []
+handler = logging.Handler(logging.DEBUG)
+handler.emit = lambda record: said.append(record.getMessage())
+log = logging.getLogger("jax._src.compiler")
+log.setLevel(logging.DEBUG)
+log.addHandler(handler)
+sharding = NamedSharding(Mesh(np.array(jax.devices()), ("m",)), PartitionSpec("m"))
+x = jax.make_array_from_callback((8, 3), sharding, lambda i: np.arange(24.0).reshape(8, 3)[i])
+total = jax.jit(lambda a: jnp.tanh(a).sum())(x)
+got = any(m.startswith("Waiting for module") for m in said)
+sent = any("compiling and sharing module" in m for m in said)
+print(shared, sent, got, float(total))
+"""
+
+
+def test_process_0_compiles_each_program_once_for_both():
+    """With compilations shared, process 0 compiles the multi-process program and process 1
+    receives it instead of compiling it too (JAX's own log says which), and both run it."""
+    coordinator = f"127.0.0.1:{_free_port()}"
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1",
+           "JAX_PLATFORMS": "cpu"}
+    procs = [subprocess.Popen([sys.executable, "-c", SHARED_PROGRAM, coordinator, str(k)],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for k in (0, 1)]
+    lines = [out.strip().splitlines()[-1].split() for out in finished(procs)]  # gloo talks too
+    assert lines[0][:3] == ["True", "True", "False"], lines
+    assert lines[1][:3] == ["True", "False", "True"], lines
+    total = float(np.tanh(np.arange(24.0)).sum())
+    for line in lines:
+        assert float(line[3]) == pytest.approx(total, rel=1e-6)

@@ -20,10 +20,14 @@ No JAX import at module level: ``jaxcross.train`` parses and checks the coordina
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import os
+import platform
 import sys
 import threading
 from typing import NoReturn
+
+import numpy as np
 
 CLUSTER_METHODS = ("auto", "slurm", "ompi", "mpi4py", "k8s", "gcetpu", "gketpu")
 """``--cluster`` values: "auto" tries every detector JAX has; the others name one of them."""
@@ -134,6 +138,56 @@ def join(coords: Coordinates) -> None:
     if failure:
         reason = (str(failure[0]).strip().splitlines() or [type(failure[0]).__name__])[0]
         raise ClusterError(f"cannot join the cluster ({where}): {reason}")
+
+
+def share_compilations() -> bool:
+    """Compile each multi-process program once, on process 0, and hand the executable to the
+    others (JAX's ``jax_share_binary_between_hosts``); True when on. Call after ``join``.
+
+    Without it every process compiles every program of the run itself: on N hosts that is N
+    times the same work, and on one machine the processes compile at once on the same cores.
+    On the CPU backend JAX's switch alone does nothing: the programs' cache keys carry the
+    topology fingerprint of the *local* process, so no two processes' keys match and each
+    waits for a program nobody sends. Here the key names the global devices instead (ids and
+    kinds, JAX's own fallback for backends without a topology), and the hosts' identity
+    (machine, CPU model and features, JAX and jaxlib versions), which the local fingerprint
+    stood for, is checked to be the same on every process first. A cluster of unlike hosts,
+    another backend, or a JAX without these internals compiles per process as before."""
+    import jax
+
+    if jax.process_count() == 1 or jax.default_backend() != "cpu":
+        return False
+    try:
+        from jax._src import cache_key
+        hash_devices = cache_key._hash_devices
+        cache_key._hash_accelerator_config  # noqa: B018 — the hook replaced below must exist
+    except (ImportError, AttributeError):
+        return False
+    from jax.experimental import multihost_utils
+
+    mine = np.frombuffer(hashlib.sha256(_host_identity().encode()).digest(), np.uint8)
+    every = np.asarray(multihost_utils.process_allgather(mine))
+    if not (every == mine).all():
+        return False
+    cache_key._hash_accelerator_config = hash_devices
+    jax.config.update("jax_share_binary_between_hosts", True)
+    return True
+
+
+def _host_identity() -> str:
+    """What a compiled CPU program depends on besides the program: the machine, the CPU's
+    model and instruction-set flags, and the JAX and jaxlib versions."""
+    import jax
+    import jaxlib
+
+    cpu = ""
+    try:
+        with open("/proc/cpuinfo") as info:
+            cpu = "".join(sorted({line for line in info
+                                  if line.startswith(("model name", "flags"))}))
+    except OSError:
+        cpu = platform.processor()
+    return "\n".join([platform.machine(), cpu, jax.__version__, jaxlib.__version__])
 
 
 def exit_lost_peer(err: BaseException, process_id: int, run_dir) -> NoReturn:
