@@ -40,6 +40,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import PartitionSpec
 
 from jaxcross.core.draws import uniform
 from jaxcross.core.dynamics import PED_DRAWS
@@ -248,14 +249,28 @@ def planned(plans: jax.Array) -> Callable:
                                 jnp.array(False))
 
 
-@functools.partial(jax.jit, static_argnames=("horizon", "variant_reward", "lanes", "shield"))
-def _evaluate_batch(layers, shift, scale, params, spawn, steps, horizon: int,
+@functools.partial(jax.jit, static_argnames=("mesh", "horizon", "variant_reward", "lanes",
+                                             "shield"))
+def _evaluate_batch(mesh, layers, shift, scale, params, spawn, steps, horizon: int,
                     variant_reward=None, variants=None, lanes=None, shield=False):
-    """One compiled program per (batch shapes, horizon, variant reward, lanes, shield): reused
-    by every call, whichever pedestrian the params carry."""
-    rollout = lambda ls, p: _rollout(greedy(ls, shift, scale, shield), p, spawn,  # noqa: E731
-                                     steps, horizon, variant_reward, variants, lanes)
-    return jax.vmap(rollout)(layers, params)
+    """One compiled program per (mesh, batch shapes, horizon, variant reward, lanes, shield):
+    reused by every call, whichever pedestrian the params carry.
+
+    Each device plays its own models' episodes to their end (``shard_map``), with no
+    collective: partitioned by XLA instead, the loop's condition (is any lane of any model
+    still playing) was reduced across the devices every ``REFILL_EVERY`` steps, which with
+    several processes is a round trip between them every 8 steps. ``check_vma`` is off: the
+    pool's carry starts from values the same on every device (the lanes' first episodes) and
+    becomes per-device in the loop, which the check would have cast by hand on every leaf."""
+    def local(layers, params, shift, scale, spawn, steps, variants):
+        rollout = lambda ls, p: _rollout(greedy(ls, shift, scale, shield), p, spawn,  # noqa: E731
+                                         steps, horizon, variant_reward, variants, lanes)
+        return jax.vmap(rollout)(layers, params)
+
+    models, whole = PartitionSpec("model"), PartitionSpec()
+    return jax.shard_map(local, mesh=mesh, out_specs=models, check_vma=False,
+                         in_specs=(models, models, whole, whole, whole, whole, whole))(
+        layers, params, shift, scale, spawn, steps, variants)
 
 
 @functools.partial(jax.jit, static_argnames=("variant_reward",))
@@ -300,8 +315,8 @@ def rollout_layers(layers, shift, scale, params: EnvParams, *, episodes: int = 1
         take = functools.partial(_pad_rows, start=start, stop=stop, size=size)
         batch_layers = shard_models([(take(w), take(b)) for w, b in layers], mesh)
         batch_params = shard_models(jax.tree.map(take, params), mesh)
-        acc = gather(_evaluate_batch(batch_layers, shift, scale, batch_params, spawn, steps,
-                                     horizon, variant_reward, variants, lanes, shield))
+        acc = gather(_evaluate_batch(mesh, batch_layers, shift, scale, batch_params, spawn,
+                                     steps, horizon, variant_reward, variants, lanes, shield))
         parts.append(jax.tree.map(lambda x, k=stop - start: np.asarray(x[:k]), acc))
     return jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
 
