@@ -141,14 +141,14 @@ def main(argv: list[str] | None = None) -> int:
 
     import jax
 
-    if coords is not None:
-        cluster.share_compilations()
     from jaxcross.learn.pipeline import train_zoo
     from jaxcross.learn.runner import CheckpointError, is_writer, prune_checkpoints
     from jaxcross.view.plots import plot_run
 
     started = time.monotonic()
     try:
+        if coords is not None:
+            cluster.share_compilations()
         summary = train_zoo(cfg, run_dir, resume=args.resume, progress=not args.no_progress,
                             figures=plot_run)
     except CheckpointError as err:

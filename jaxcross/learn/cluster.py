@@ -14,6 +14,9 @@ deadline passes. So the call runs in a thread under a deadline of our own, short
 JAX's, and the C++ runtime's messages during the wait are silenced: a failed join is one line
 on stderr and exit status 2, after at most ``timeout_s`` seconds.
 
+Once joined, ``share_compilations`` has process 0 compile each program that spans the
+processes and send it to the others, instead of every process compiling it too.
+
 No JAX import at module level: ``jaxcross.train`` parses and checks the coordinates first.
 """
 
@@ -148,8 +151,9 @@ def share_compilations() -> bool:
     times the same work, and on one machine the processes compile at once on the same cores.
     On the CPU backend JAX's switch alone does nothing: the programs' cache keys carry the
     topology fingerprint of the *local* process, so no two processes' keys match and each
-    waits for a program nobody sends. Here the key names the global devices instead (ids and
-    kinds, JAX's own fallback for backends without a topology), and the hosts' identity
+    waits for a program nobody sends. Here the key names the devices' kinds instead (JAX's own
+    fallback for backends without a topology; which devices, the compile options' device
+    assignment in the key says already), and the hosts' identity
     (machine, CPU model and features, JAX and jaxlib versions), which the local fingerprint
     stood for, is checked to be the same on every process first. A cluster of unlike hosts,
     another backend, or a JAX without these internals compiles per process as before."""
