@@ -1,6 +1,7 @@
 """Wall time of one zoo run on one process with two XLA devices against the same run on two local
-processes (one device each, pinned to their own core with ``taskset``), with the timeline that
-says where they differ; prints JSON.
+processes (one device each, pinned to their own core with ``taskset``; with ``--unpinned``
+also the two processes unpinned, after the pinned ones), with the timeline that says where
+they differ; prints JSON.
 
 For each layout: the run's wall time; per process the start-up (to the first chunk call), and
 per phase the first chunk call (tracing, compilation and one chunk), the steady time of a chunk
@@ -9,7 +10,7 @@ per phase the first chunk call (tracing, compilation and one chunk), the steady 
 by wrapping the learner's chunk function in the worker process, the way a profiler would; the
 run itself is ``jaxcross.train``'s, unchanged.
 
-    python benchmarks/cluster_wall.py [-- TRAIN_FLAGS ...]
+    python benchmarks/cluster_wall.py [--unpinned] [-- TRAIN_FLAGS ...]
 
 The default flags are the default configuration cut to 10,000 phase-1 and 4,000 phase-2
 iterations without selection (the README's comparison); flags after ``--`` go after them, so

@@ -1,6 +1,6 @@
 """Multi-process training (jaxcross.learn.cluster): bad coordinates are one-line refusals in a
-bounded time, and two local processes (gloo CPU collectives, loopback coordinator) train the
-zoo that one process trains."""
+bounded time, two local processes (gloo CPU collectives, loopback coordinator) train the zoo
+that one process trains, and process 0 compiles each program for both."""
 
 from __future__ import annotations
 
