@@ -152,11 +152,11 @@ def share_compilations() -> bool:
     On the CPU backend JAX's switch alone does nothing: the programs' cache keys carry the
     topology fingerprint of the *local* process, so no two processes' keys match and each
     waits for a program nobody sends. Here the key names the devices' kinds instead (JAX's own
-    fallback for backends without a topology; which devices, the compile options' device
-    assignment in the key says already), and the hosts' identity
-    (machine, CPU model and features, JAX and jaxlib versions), which the local fingerprint
-    stood for, is checked to be the same on every process first. A cluster of unlike hosts,
-    another backend, or a JAX without these internals compiles per process as before."""
+    fallback for backends without a topology; the compile options in the key name which
+    devices), and the hosts' identity (machine, CPU model and features, JAX and jaxlib
+    versions), which the local fingerprint stood for, is checked alike on every process first.
+    A cluster of unlike hosts, another backend, or a JAX without these internals compiles per
+    process as before."""
     import jax
 
     if jax.process_count() == 1 or jax.default_backend() != "cpu":
@@ -184,7 +184,6 @@ def _host_identity() -> str:
     import jax
     import jaxlib
 
-    cpu = ""
     try:
         with open("/proc/cpuinfo") as info:
             cpu = "".join(sorted({line for line in info

@@ -267,7 +267,7 @@ def _evaluate_batch(mesh, layers, shift, scale, params, spawn, steps, horizon: i
                                          steps, horizon, variant_reward, variants, lanes)
         return jax.vmap(rollout)(layers, params)
 
-    models, whole = PartitionSpec("model"), PartitionSpec()
+    models, whole = PartitionSpec(*mesh.axis_names), PartitionSpec()
     return jax.shard_map(local, mesh=mesh, out_specs=models, check_vma=False,
                          in_specs=(models, models, whole, whole, whole, whole, whole))(
         layers, params, shift, scale, spawn, steps, variants)
