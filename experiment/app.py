@@ -221,7 +221,8 @@ class App:
 
             return live.RecordedDriver(find(self.drives, plan.drive).actions, label=plan.model)
         network = self.zoo.fixed() if plan.trial_type == "fixed" else self.zoo.for_theta(plan.theta)
-        return live.ModelDriver(network, seed=plan.seed, shield=self.config.shield)
+        return live.ModelDriver(network, seed=plan.seed, shield=self.config.shield,
+                                horizon=self.config.shield_horizon)
 
     def _close(self) -> None:
         if self.store is None:

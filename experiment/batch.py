@@ -52,18 +52,21 @@ class BatchRunner:
     preset, the step cap), plus the linear shaped params used by human-driven rows, all with the
     env's walker as pedestrian (clamped to the screen); each row walks in its own style
     (``experiment.raters.Walker.vector``) with its own per-step draws (``Walker.draws``).
-    With ``shield`` the models drive through the safety shield (``jaxcross.core.shield``), and
-    each trajectory counts the steps on which it changed the model's action."""
+    With ``shield`` the models drive through the safety shield (``jaxcross.core.shield``, its
+    escapes looking ``horizon`` steps ahead), and each trajectory counts the steps on which it
+    changed the model's action."""
 
     def __init__(self, zoo, preset: str = "paper", max_steps: int | None = None, drives=(),
-                 shield: bool = False):
+                 shield: bool = False, horizon: int | None = None):
         import jax
         import jax.numpy as jnp
 
         from jaxcross.core.presets import make_params, walker_params
+        from jaxcross.core.shield import ESCAPE_HORIZON
         from jaxcross.core.types import stack_params
 
         self.zoo, self.shield = zoo, bool(shield)
+        self.horizon = ESCAPE_HORIZON if horizon is None else int(horizon)
         self.index = {name: i for i, name in enumerate(zoo.names)}
         def walking(p):  # the walker's leaves; each row sets its own style in _prepare_rows
             return walker_params(cap_steps(p, max_steps), {}, clamp=True)
@@ -131,7 +134,7 @@ class BatchRunner:
                 play = trial.play
                 recorded = row.drive[jnp.minimum(t, row.drive.shape[0] - 1)]
                 chosen, shielded = rollout.greedy_choice(row.layers, shift, scale, play.obs,
-                                                         self.shield)
+                                                         self.shield, self.horizon)
                 action = jnp.where(rec_on, recorded, chosen)
                 out_of_drive = rec_on & (t >= row.drive_length)
                 step = rollout.play_step(play, action, dr[jnp.minimum(t, dr.shape[0] - 1)],

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
 from experiment.selectors import SELECTORS
-from jaxcross.spec import FIXED_NAME, PRESETS, is_int, theta_name, variant_grid
+from jaxcross.spec import ESCAPE_HORIZON, FIXED_NAME, PRESETS, is_int, theta_name, variant_grid
 
 CONTROL_KINDS = ("fixed", "human")
 SLIDER_MODES = ("continuous", "snapped")
@@ -43,9 +43,15 @@ class SessionConfig:
     (Algorithm 1, Eq. 4) or "bayes" (a model of the participant's ratings)."""
     shield: bool = False
     """The zoo's cars drive through the safety shield (``jaxcross.core.shield``): each takes its
-    own choice among the moves the pedestrian cannot turn into a collision on the same step.
-    ``run`` and ``simulate`` turn it on unless ``--no-shield``; a session stored before it
-    existed ran without it, and resumes so. Recorded human drives are never shielded."""
+    own choice among the moves after which it can still escape the pedestrian, or at least
+    that it cannot turn into a collision on the same step. ``run`` and ``simulate`` turn it on
+    unless ``--no-shield``; a session stored before it existed ran without it, and resumes so.
+    Recorded human drives are never shielded."""
+    shield_horizon: int = 1
+    """Steps the shield's escapes keep clear for (``jaxcross.core.shield.escapes``); 1 is the
+    one-step shield alone, which sessions stored before the escapes existed (stop 35) drove
+    with and resume with. ``run`` and ``simulate`` use ``ESCAPE_HORIZON`` unless
+    ``--shield-horizon``. Always 1 without the shield."""
 
     def __post_init__(self):
         object.__setattr__(self, "control_kinds", tuple(self.control_kinds))
@@ -73,6 +79,12 @@ class SessionConfig:
             raise ValueError(f"selector must be one of {SELECTORS}, not {self.selector!r}")
         if not isinstance(self.shield, bool):
             raise ValueError(f"shield must be true or false, not {self.shield!r}")
+        if not is_int(self.shield_horizon) or self.shield_horizon < 1:
+            raise ValueError(f"shield_horizon must be a positive integer, not "
+                             f"{self.shield_horizon!r}")
+        if not self.shield and self.shield_horizon != 1:
+            raise ValueError(f"shield_horizon must be 1 without the shield, not "
+                             f"{self.shield_horizon!r}")
 
     @property
     def n_trials(self) -> int:
@@ -93,11 +105,13 @@ class SessionConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["control_kinds"] = list(self.control_kinds)
-        # sessions stored before selectors and the shield existed stay resumable
+        # sessions stored before selectors, the shield and its escapes existed stay resumable
         if d["selector"] == "paper":
             del d["selector"]
         if not d["shield"]:
             del d["shield"]
+        if d["shield_horizon"] == 1:
+            del d["shield_horizon"]
         return d
 
     @classmethod
@@ -154,8 +168,11 @@ def add_design_arguments(parser: argparse.ArgumentParser) -> None:
                              "it may be --out; a resumed session keeps the prior it began with)")
     parser.add_argument("--no-shield", action="store_true",
                         help="let the zoo's cars drive without the safety shield (by default "
-                             "each takes its own choice among the moves the pedestrian cannot "
-                             "turn into a collision on the same step)")
+                             "each takes its own choice among the moves after which it can "
+                             "still escape the pedestrian)")
+    parser.add_argument("--shield-horizon", type=int, default=ESCAPE_HORIZON,
+                        help=f"steps the shield's escapes keep clear for ({ESCAPE_HORIZON}); 1 "
+                             "is the one-step shield of sessions stored before stop 35")
 
 
 def design_from_args(args: argparse.Namespace) -> dict:
@@ -165,4 +182,5 @@ def design_from_args(args: argparse.Namespace) -> dict:
                 control_kinds=tuple(k for k in args.controls.split(",") if k),
                 sliders="snapped" if args.snapped else "continuous",
                 preset=args.preset, max_steps=args.max_steps, selector=args.selector,
-                shield=not args.no_shield)
+                shield=not args.no_shield,
+                shield_horizon=1 if args.no_shield else args.shield_horizon)

@@ -44,7 +44,7 @@ import pygame  # noqa: E402
 from jaxcross.core import env  # noqa: E402
 from jaxcross.core.actions import NOOP, move_to_action  # noqa: E402
 from jaxcross.core.dynamics import PED_DRAWS  # noqa: E402
-from jaxcross.core.shield import shield_mask  # noqa: E402
+from jaxcross.core.shield import ESCAPE_HORIZON, shield_mask  # noqa: E402
 from jaxcross.core.types import DIRECTION_NAMES, PED_H, PED_W, SCREEN_H, SCREEN_W  # noqa: E402
 from jaxcross.view.render import WORLD_SIZE, Renderer, Scene  # noqa: E402
 
@@ -65,7 +65,7 @@ STEP_MOVED = jax.jit(env.step_with_pedestrian)
 RESET = jax.jit(env.reset_to)
 INITIAL = jax.jit(env.initial_state)
 OBSERVE = jax.jit(env.observe)
-SHIELD = jax.jit(shield_mask)
+SHIELD = jax.jit(shield_mask, static_argnames="horizon")
 
 
 def warm_up(params) -> None:
@@ -115,15 +115,17 @@ class KeyState:
 
 class ModelDriver:
     """A zoo Q-network drives: greedy, or the original's softmax sampling (seeded); with
-    ``shield``, among the actions the safety shield (``jaxcross.core.shield``) keeps.
+    ``shield``, among the actions the safety shield (``jaxcross.core.shield``) keeps, its
+    escapes looking ``horizon`` steps ahead.
     ``shielded_steps`` counts the steps on which the shield changed the greedy choice (softmax:
     on which it narrowed the choice, since a sample has no unshielded twin)."""
 
     def __init__(self, network, mode: str = "greedy", seed: int = 0, label: str | None = None,
-                 shield: bool = False):
+                 shield: bool = False, horizon: int = ESCAPE_HORIZON):
         if mode not in ("greedy", "softmax"):
             raise ValueError(f"mode must be 'greedy' or 'softmax', not {mode!r}")
         self.network, self.mode, self.shield = network, mode, bool(shield)
+        self.horizon = int(horizon)
         self.rng = np.random.default_rng(seed)
         self.label = label or getattr(network, "name", "model")
         self.shielded_steps = 0
@@ -131,7 +133,8 @@ class ModelDriver:
     def action(self, features, mask, keys) -> int:
         if not self.shield:
             return int(self.network.act(features, mask, mode=self.mode, rng=self.rng))
-        clear = np.asarray(SHIELD(jnp.asarray(features, jnp.float32), jnp.asarray(mask, bool)))
+        clear = np.asarray(SHIELD(jnp.asarray(features, jnp.float32), jnp.asarray(mask, bool),
+                                  horizon=self.horizon))
         action = int(self.network.act(features, clear, mode=self.mode, rng=self.rng))
         if self.mode == "softmax":
             self.shielded_steps += int(not np.array_equal(clear, np.asarray(mask, bool)))

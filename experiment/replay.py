@@ -79,8 +79,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="greedy argmax, or the original study's softmax sampling")
     parser.add_argument("--shield", action="store_true",
                         help="drive through the safety shield, as the experiment's sessions do "
-                             "unless --no-shield: no move the pedestrian could turn into a "
-                             "collision on the same step")
+                             "unless --no-shield: only moves after which the car can still "
+                             "escape the pedestrian")
     parser.add_argument("--episodes", type=int, default=1,
                         help="episodes to play or save, one after another (1)")
     parser.add_argument("--seed", type=int, default=0,

@@ -140,7 +140,8 @@ def simulate(zoo_path, out, n: int, *, seed: int = 0, config_kw: dict | None = N
             skipped.append(r.participant)
             continue
         sessions[r.participant], stores[r.participant] = session, store
-    runner = BatchRunner(zoo, probe.preset, probe.max_steps, drives, shield=probe.shield)
+    runner = BatchRunner(zoo, probe.preset, probe.max_steps, drives, shield=probe.shield,
+                         horizon=probe.shield_horizon)
     t_setup = time.perf_counter() - t0
     by_name = {r.participant: r for r in raters}
     styles = np.stack([r.walker.vector() for r in raters])

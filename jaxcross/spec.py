@@ -13,6 +13,10 @@ from typing import NamedTuple
 import numpy as np
 
 PRESETS = ("paper", "reference")  # the env presets (``jaxcross.core.presets``)
+ESCAPE_HORIZON = 64
+"""Steps the safety shield's escapes keep clear for (``jaxcross.core.shield.escapes``). With
+64, no shielded strict model of stop 32's zoo met a paper walker in 2,000 episodes, where the
+one-step shield let 0.15% and 0.6% through (docs/measurements.md, stop 35)."""
 THETAS = (-2, -1, 0, 1, 2)
 TERMS = ("speed", "position", "steering")
 LIKERT_MIN, LIKERT_MAX = -3.0, 3.0

@@ -169,6 +169,23 @@ def test_replay_refuses_rows_that_do_not_match_the_plan():
         Session.replay(SessionConfig(seed=22), DRIVES, _rows(plans[:5], ratings[:5]))
 
 
+def test_the_shield_options_reach_the_session_config():
+    """By default a session drives through the shield with today's escapes; --shield-horizon
+    sets the look-ahead; --no-shield turns it off, look-ahead and all."""
+    import argparse
+
+    from experiment.design import add_design_arguments, design_from_args
+    from jaxcross.spec import ESCAPE_HORIZON
+
+    parser = argparse.ArgumentParser()
+    add_design_arguments(parser)
+    design = design_from_args(parser.parse_args([]))
+    assert design["shield"] is True and design["shield_horizon"] == ESCAPE_HORIZON
+    assert design_from_args(parser.parse_args(["--shield-horizon", "1"]))["shield_horizon"] == 1
+    off = design_from_args(parser.parse_args(["--no-shield"]))
+    assert off["shield"] is False and off["shield_horizon"] == 1
+
+
 def test_config_validation_and_round_trip():
     c = SessionConfig(blocks=2, trials_per_block=4, control_trial=3, sliders="snapped", seed=9,
                       control_kinds=["fixed"], max_steps=50)
@@ -176,7 +193,11 @@ def test_config_validation_and_round_trip():
     shielded = SessionConfig(shield=True)
     assert shielded.to_dict()["shield"] is True and "shield" not in SessionConfig().to_dict()
     assert SessionConfig.from_dict(shielded.to_dict()) == shielded
-    for bad in (dict(blocks=0), dict(shield="yes"), dict(control_trial=11), dict(sliders="x"),
+    escaping = SessionConfig(shield=True, shield_horizon=64)
+    assert escaping.to_dict()["shield_horizon"] == 64 and "shield_horizon" not in shielded.to_dict()
+    assert SessionConfig.from_dict(escaping.to_dict()) == escaping
+    for bad in (dict(blocks=0), dict(shield="yes"), dict(shield=True, shield_horizon=0),
+                dict(shield_horizon=64), dict(control_trial=11), dict(sliders="x"),
                 dict(seed=-1), dict(control_kinds=("robot",)), dict(preset="nope"),
                 dict(max_steps=0)):
         with pytest.raises(ValueError):

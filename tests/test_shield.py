@@ -1,6 +1,8 @@
 """The safety shield (``jaxcross.core.shield``): hand-checked moves, soundness against every
-pedestrian step of at most 2 px per axis, the fallback where the car is hemmed in, the greedy
-choice through it, and the evaluation and its command line with it."""
+pedestrian step of at most 2 px per axis, the escapes against a step-by-step drive of every
+straight escape, the top-edge corner the escapes keep a car out of, the fallbacks where the car
+is cornered or hemmed in, the greedy choice through it, and the evaluation and its command line
+with it."""
 
 from __future__ import annotations
 
@@ -12,8 +14,18 @@ import numpy as np
 
 from jaxcross.core import dynamics
 from jaxcross.core.presets import make_params
-from jaxcross.core.shield import PED_REACH, reachable, shield_mask
-from jaxcross.core.types import ACTION_MOVES, NOOP, NUM_ACTIONS, PED_H, PED_W, stack_params
+from jaxcross.core.shield import ESCAPE_SPEED, PED_REACH, escapes, reachable, shield_mask
+from jaxcross.core.types import (
+    ACTION_MOVES,
+    CAR_H,
+    CAR_W,
+    DIRECTIONS,
+    NOOP,
+    NUM_ACTIONS,
+    PED_H,
+    PED_W,
+    stack_params,
+)
 from jaxcross.learn import evaluate as ev
 from jaxcross.learn import rollout
 from tests.test_evaluate import _run, constant_policy, stack, straight_policy, tiny_zoo
@@ -76,6 +88,93 @@ def test_where_every_move_is_within_reach_the_mask_is_left_as_it_was():
     assert not np.asarray(mask)[UP3]
     assert np.asarray(reachable(f) | ~mask).all()
     np.testing.assert_array_equal(shield_mask(f, mask), mask)
+
+
+def _escapes_by_driving(car, ped, horizon):
+    """bool[25], step by step: after each valid move, does one of the 8 straight escapes — every
+    step the fastest valid action that keeps its heading on the axes that still have a whole
+    step of room — stay clear of the pedestrian's rect grown by 2 px a step?"""
+    move_of = {tuple(m): a for a, m in enumerate(ACTION_MOVES)}
+    out = np.zeros(NUM_ACTIONS, bool)
+    for a, move in enumerate(ACTION_MOVES):
+        for heading in DIRECTIONS:
+            pos, ok = np.asarray(car) + move, True
+            for k in range(1, horizon + 1):
+                grow = PED_REACH * k
+                if (pos[0] < ped[0] + PED_W + grow and ped[0] - grow < pos[0] + CAR_W
+                        and pos[1] < ped[1] + PED_H + grow and ped[1] - grow < pos[1] + CAR_H):
+                    ok = False
+                    break
+                valid = np.asarray(dynamics.action_mask(jnp.asarray(pos)))
+                step = heading * ESCAPE_SPEED
+                for axis in (0, 1):  # an axis without a whole step of room stops
+                    probe = np.zeros(2, int)
+                    probe[axis] = step[axis]
+                    if step[axis] and not valid[move_of[tuple(probe)]]:
+                        step[axis] = 0
+                if step.any():
+                    assert valid[move_of[tuple(step)]], (pos, step)  # a valid action
+                pos = pos + step
+            out[a] |= ok
+    return out
+
+
+def test_escapes_are_the_moves_a_step_by_step_straight_escape_keeps_clear_after():
+    """``escapes`` against an independent drive of every escape with the env's own action
+    masks, on random states near the pedestrian and near the screen's edges."""
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        car = rng.integers([-30, -15], [610, 465])
+        ped = car + rng.integers([-90, -90], [90, 90])
+        want = _escapes_by_driving(car, ped, horizon=24)
+        got = np.asarray(escapes(features(car, ped), horizon=24))
+        np.testing.assert_array_equal(got, want, err_msg=f"{car} {ped}")
+    assert np.asarray(escapes(features((100, 200)))).all()  # no pedestrian: all escape
+
+
+def test_horizon_one_is_the_one_step_shield():
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        car = rng.integers([0, 0], [560, 440])
+        f = features(car, car + rng.integers([-70, -40], [70, 40]))
+        np.testing.assert_array_equal(np.asarray(escapes(f, 1)), ~np.asarray(reachable(f)))
+
+
+def _drive_left_along_the_top(horizon, car=(300, -15), walker=(200, 100)):
+    """A driver that wants left (fastest first), else to stay, else right, at the screen's top
+    edge, through the shield; the walker walks straight up at 2 px a step beneath it. The step
+    of the first collision, or None."""
+    preference = (18, 10, 2, NOOP, 22, 14, 6)  # left 3, 2, 1 px; stay; right 3, 2, 1 px
+    car, ped = np.asarray(car), np.asarray(walker, np.float32)
+    for t in range(120):
+        mask = np.asarray(shield_mask(features(car, ped), dynamics.action_mask(jnp.asarray(car)),
+                                      horizon))
+        action = next(a for a in preference if mask[a])
+        car, ped = car + ACTION_MOVES[action], ped + (0.0, -2.0)
+        if bool(dynamics.collides(jnp.asarray(car), jnp.asarray(ped), jnp.array(True))):
+            return t
+    return None
+
+
+def test_the_escapes_keep_a_car_on_the_top_edge_from_being_cornered_by_a_walker_below():
+    """The one case the one-step shield let through on stop 32's zoo: the car's centre on the
+    top edge (no move up), a walker coming up beneath it. Step by step every move left is clear,
+    until the walker is within a step of the car's whole underside and no move is."""
+    assert _drive_left_along_the_top(horizon=1) == 42
+    assert _drive_left_along_the_top(horizon=64) is None
+
+
+def test_a_cornered_car_keeps_the_moves_clear_this_step():
+    """No move has an escape (the walker 45 px below, overlapping the car's middle: sideways
+    the car gains 1 px a step on a 40 px overlap while the gap closes by 2), so the shield keeps
+    the moves clear this step, not the whole mask."""
+    car = jnp.array([200, -15])
+    f = features((200, -15), (220, 60))
+    mask = dynamics.action_mask(car)
+    assert not np.asarray(escapes(f)).any()
+    clear = np.asarray(mask & ~reachable(f))
+    assert clear.any() and not clear.all()
+    np.testing.assert_array_equal(shield_mask(f, mask), clear)
 
 
 def test_the_shielded_choice_is_the_networks_where_clear_and_its_best_clear_one_where_not():

@@ -186,6 +186,23 @@ def test_a_session_stored_without_the_shield_refuses_it_on_resume_naming_it(tmp_
     store.close()
 
 
+def test_a_session_stored_with_the_one_step_shield_resumes_with_it_only(tmp_path):
+    """A session stored with the one-step shield (before its escapes existed) resumed with
+    today's default look-ahead is refused, naming the setting; with --shield-horizon 1 it goes
+    on."""
+    import dataclasses
+
+    one_step = dataclasses.replace(CONFIG, shield=True)
+    store, _ = start_session(tmp_path, "P1", one_step, zoo_sha256=SHA, drives=DRIVES)
+    store.close()
+    with pytest.raises(SessionMismatchError,
+                       match=r"config \(shield_horizon: unset vs now 64\)"):
+        start_session(tmp_path, "P1", dataclasses.replace(one_step, shield_horizon=64),
+                      zoo_sha256=SHA, drives=DRIVES)
+    store, _ = start_session(tmp_path, "P1", one_step, zoo_sha256=SHA, drives=DRIVES)
+    store.close()
+
+
 def test_a_second_process_on_the_same_session_is_refused(tmp_path):
     store, _ = start_session(tmp_path, "P1", CONFIG, zoo_sha256=SHA, drives=DRIVES)
     with store, pytest.raises(StorageError, match="another process"):

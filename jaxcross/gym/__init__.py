@@ -28,8 +28,9 @@ and ``env.action_masks()`` bool[25] (what sb3-contrib's ``MaskablePPO`` calls). 
 action is the core's documented no-op: the car stays put, as if 24 had been taken, and
 ``info["valid_action"]`` is False. With ``shield=True`` (``gym.make(..., shield=True)``, also
 for ``make_vec``) both masks are narrowed by the safety shield (``jaxcross.core.shield``): the
-valid actions after which a pedestrian moving at most 2 px per axis cannot overlap the car on
-the same step (all valid actions where none is clear). The shield masks and does not enforce:
+valid actions after which the car can still escape a pedestrian moving at most 2 px per axis
+(else those it cannot overlap on the same step; all valid actions where none is clear). The
+shield masks and does not enforce:
 a learner that samples from the mask (MaskablePPO) never takes a blocked action, but the env
 plays whatever valid action it is given. An action that is not an integer in 0..24 raises
 :class:`InvalidActionError` (a ``gymnasium.error.InvalidAction`` and a ``ValueError``) naming it.

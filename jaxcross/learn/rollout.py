@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from jaxcross.core import dynamics
 from jaxcross.core.env import advance, observe
-from jaxcross.core.shield import shield_mask
+from jaxcross.core.shield import ESCAPE_HORIZON, shield_mask
 from jaxcross.core.types import EnvParams, EnvState, Observation
 from jaxcross.learn import dqn
 from jaxcross.zoo.policy import mlp_q
@@ -49,16 +49,17 @@ def start(state: EnvState) -> Play:
     return Play(jnp.zeros((), jnp.int32), state, observe(state), jnp.array(False))
 
 
-def greedy_choice(layers, shift, scale, obs: Observation, shield: bool = False):
+def greedy_choice(layers, shift, scale, obs: Observation, shield: bool = False,
+                  horizon: int = ESCAPE_HORIZON):
     """The model's greedy action among the valid ones, and whether the shield changed it:
-    with ``shield`` (static) the choice is among the actions ``jaxcross.core.shield`` keeps,
-    so it is the unshielded choice wherever that one is clear (ties go to the lowest id in
-    both)."""
+    with ``shield`` (static) the choice is among the actions ``jaxcross.core.shield`` keeps
+    (its escapes looking ``horizon`` steps ahead), so it is the unshielded choice wherever that
+    one is kept (ties go to the lowest id in both)."""
     q = mlp_q(layers, shift, scale, obs.features)
     own = dqn.masked_argmax(q, obs.action_mask)
     if not shield:
         return own, jnp.array(False)
-    action = dqn.masked_argmax(q, shield_mask(obs.features, obs.action_mask))
+    action = dqn.masked_argmax(q, shield_mask(obs.features, obs.action_mask, horizon))
     return action, action != own
 
 
