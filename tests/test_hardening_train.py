@@ -13,6 +13,7 @@ import dataclasses
 import importlib
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -35,6 +36,7 @@ from jaxcross.learn.config import (
     TrainConfig,
     flag,
     load_config,
+    use_all_cores,
 )
 from jaxcross.train import build_parser, config_from_args, resume_conflicts
 
@@ -459,3 +461,16 @@ def test_license_and_citation():
     assert study["title"].startswith("Assimilating human feedback")
     assert [a["family-names"] for a in study["authors"]] == ["Fox", "Ludvig"]
     assert study["doi"] == "10.1007/s10458-024-09659-4"
+
+
+def test_use_all_cores_gives_a_device_per_core_on_one_thread_each_and_keeps_explicit_flags(
+        monkeypatch):
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    monkeypatch.setattr("os.cpu_count", lambda: 4)
+    use_all_cores()
+    assert sorted(os.environ["XLA_FLAGS"].split()) == [
+        "--xla_cpu_multi_thread_eigen=false", "--xla_force_host_platform_device_count=4"]
+    explicit = "--xla_force_host_platform_device_count=1 --xla_cpu_multi_thread_eigen=true"
+    monkeypatch.setenv("XLA_FLAGS", explicit)
+    use_all_cores()
+    assert os.environ["XLA_FLAGS"] == explicit

@@ -23,13 +23,20 @@ from jaxcross.learn.settings import MISSING, Setting, leaves, lookup, paths, sho
 
 
 def use_all_cores(max_devices: int = 8) -> None:
-    """Give XLA one host device per core (call before JAX is imported). The trainer shards its
-    model axis across devices, which uses a small CPU's cores far better than XLA's intra-op
-    threads do for these small matrices. An explicit device count in XLA_FLAGS is kept."""
+    """Give XLA one host device per core, each running its ops on one thread (call before JAX
+    is imported). The trainer shards its model axis across devices, which uses a small CPU's
+    cores far better than XLA's intra-op threads do for these small matrices; Eigen's intra-op
+    threads on top of a device per core only contend for the cores (phase 2's chunk took 5.46 s
+    with them against 3.98 s without on this project's 2-core machine: docs/measurements.md,
+    stop 35). An explicit device count or ``--xla_cpu_multi_thread_eigen`` in XLA_FLAGS is
+    kept."""
     flags = os.environ.get("XLA_FLAGS", "")
     if "--xla_force_host_platform_device_count" not in flags:
         cores = max(1, min(max_devices, os.cpu_count() or 1))
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
+        flags = f"{flags} --xla_force_host_platform_device_count={cores}"
+    if "--xla_cpu_multi_thread_eigen" not in flags:
+        flags = f"{flags} --xla_cpu_multi_thread_eigen=false"
+    os.environ["XLA_FLAGS"] = flags.strip()
 
 
 @dataclass(frozen=True)
