@@ -82,33 +82,21 @@ def reachable(features: jax.Array, reach: float = PED_REACH) -> jax.Array:
 
 
 def _axis_overlaps(car, ped, low, high, car_size, ped_size, horizon, reach):
-    """float[7, 3, 2, 2]: for row (move + 3, sign + 1) — the car's interval on this axis after a
-    first move of ``move`` px, then ``ESCAPE_SPEED`` px a step towards ``sign`` while a whole
-    step fits before its bound — the steps k in [1, ``horizon``] on which it overlaps the
-    pedestrian's interval grown by ``reach`` px a step, as two closed intervals [first, last]
-    (while moving, then once stopped; empty where first > last). Each overlap condition is
-    linear in k within a phase, so the steps come in closed form, not step by step."""
+    """uint32[7, 3, words]: bit k of row (move + 3, sign + 1) says whether, on step k + 1, the car's
+    interval on this axis — after a first move of ``move`` px, then ``ESCAPE_SPEED`` px a step
+    towards ``sign`` while a whole step fits before its bound — overlaps the pedestrian's grown
+    by ``reach`` px a step. The bits are packed 32 to a word, so two axes combine with an AND."""
     dtype = jnp.asarray(car).dtype
-    speed = jnp.asarray(ESCAPE_SPEED, dtype)
-    first = car + jnp.arange(-ESCAPE_SPEED, ESCAPE_SPEED + 1, dtype=dtype)[:, None]  # [7, 1]
-    sign = jnp.arange(-1, 2, dtype=dtype)[None, :]  # [1, 3]
+    first = car + jnp.arange(-ESCAPE_SPEED, ESCAPE_SPEED + 1, dtype=dtype)[:, None]
+    sign = jnp.arange(-1, 2, dtype=dtype)[None, :]
     room = jnp.where(sign > 0, high - first, first - low)
-    moves = jnp.where(sign == 0, horizon, jnp.maximum(jnp.floor(room / speed), 0))
-    inf = jnp.asarray(jnp.inf, dtype)
-    # Moving (k ≤ moves + 1), the car at first + speed·sign·(k − 1). Its low end is below the
-    # pedestrian's grown high end iff a·k < c, and the pedestrian's grown low end below its high
-    # end iff b·k > d; a and b are never 0 (reach 2, speed 3).
-    a, c = speed * sign - reach, ped + ped_size - first + speed * sign
-    b, d = speed * sign + reach, ped - first - car_size + speed * sign
-    above = jnp.maximum(jnp.where(a < 0, c / a, -inf), jnp.where(b > 0, d / b, -inf))
-    below = jnp.minimum(jnp.where(a > 0, c / a, inf), jnp.where(b < 0, d / b, inf))
-    moving = (jnp.maximum(jnp.floor(above) + 1, 1),
-              jnp.minimum(jnp.ceil(below) - 1, jnp.minimum(moves + 1, horizon)))
-    # Stopped (k ≥ moves + 2), the car at rest: the grown pedestrian overlaps it from some k on.
-    rest = first + speed * sign * moves
-    since = jnp.maximum((rest - ped - ped_size) / reach, (ped - rest - car_size) / reach)
-    stopped = (jnp.maximum(jnp.floor(since) + 1, moves + 2), jnp.full_like(rest, horizon))
-    return jnp.stack([jnp.stack(moving, -1), jnp.stack(stopped, -1)], -2)
+    steps = jnp.maximum(jnp.floor(room / ESCAPE_SPEED), 0)  # none past the bound already
+    words = -(-horizon // 32)
+    k = jnp.arange(1, 32 * words + 1, dtype=dtype)
+    at = first[..., None] + ESCAPE_SPEED * sign[..., None] * jnp.minimum(k - 1, steps[..., None])
+    over = (at < ped + ped_size + reach * k) & (ped - reach * k < at + car_size) & (k <= horizon)
+    bits = over.reshape(*over.shape[:2], words, 32).astype(jnp.uint32)
+    return jnp.sum(bits << jnp.arange(32, dtype=jnp.uint32), -1, dtype=jnp.uint32)
 
 
 def escapes(features: jax.Array, horizon: int = ESCAPE_HORIZON,
@@ -120,10 +108,9 @@ def escapes(features: jax.Array, horizon: int = ESCAPE_HORIZON,
     car, ped, present = features[0:2], features[8:10], features[10] > 0
     x = _axis_overlaps(car[0], ped[0], _CAR_LOW[0], _CAR_HIGH[0], CAR_W, PED_W, horizon, reach)
     y = _axis_overlaps(car[1], ped[1], _CAR_LOW[1], _CAR_HIGH[1], CAR_H, PED_H, horizon, reach)
-    # [move x, move y, sign x, sign y, phase x, phase y]: a step overlapping on both axes.
-    x, y = x[:, None, :, None, :, None], y[None, :, None, :, None, :]
-    both = jnp.maximum(x[..., 0], y[..., 0]) <= jnp.minimum(x[..., 1], y[..., 1])
-    clear = jnp.any(~jnp.any(both, (-2, -1)) & _ESCAPE, (-2, -1)).astype(jnp.float32)
+    # [move x, move y, sign x, sign y]: some step of the escape overlaps on both axes.
+    hit = jnp.any((x[:, None, :, None] & y[None, :, None, :]) != 0, -1)
+    clear = jnp.any(~hit & _ESCAPE, (-2, -1)).astype(jnp.float32)
     return (jnp.einsum("xy,xya->a", clear, _PICK) > 0) | ~present
 
 
