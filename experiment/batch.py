@@ -14,6 +14,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from experiment.session import LINEAR, TrialPlan, cap_steps
+from jaxcross.spec import ESCAPE_HORIZON
 
 OUTCOME_CODES = ("goal", "collision", "timeout", "timeout")  # 3: the recording ran out
 CHUNK = 64  # env steps per jitted call; the batch stops after the chunk in which all rows end
@@ -57,16 +58,15 @@ class BatchRunner:
     changed the model's action."""
 
     def __init__(self, zoo, preset: str = "paper", max_steps: int | None = None, drives=(),
-                 shield: bool = False, horizon: int | None = None):
+                 shield: bool = False, horizon: int = ESCAPE_HORIZON):
         import jax
         import jax.numpy as jnp
 
         from jaxcross.core.presets import make_params, walker_params
-        from jaxcross.core.shield import ESCAPE_HORIZON
         from jaxcross.core.types import stack_params
 
         self.zoo, self.shield = zoo, bool(shield)
-        self.horizon = ESCAPE_HORIZON if horizon is None else int(horizon)
+        self.horizon = int(horizon)
         self.index = {name: i for i, name in enumerate(zoo.names)}
         def walking(p):  # the walker's leaves; each row sets its own style in _prepare_rows
             return walker_params(cap_steps(p, max_steps), {}, clamp=True)

@@ -13,8 +13,8 @@ stays clear by driving away (3 px a step against 2), but a car whose centre is o
 with a pedestrian coming up beneath it, cannot move up: it must get out sideways, and against
 a pedestrian that follows it gains 1 px a step on a horizontal overlap of up to 76 px while the
 gap below closes by 2. By the time every move is within one step's reach, none is clear, and
-the one-step shield has nothing left to offer; that was every collision the one-step shield
-let through with the paper's walk on stop 32's zoo. So ``escapes`` looks further: after a move,
+the one-step shield has nothing left to offer; that was every collision it let the strict
+models of stop 32's zoo have with the paper's walk. So ``escapes`` looks further: after a move,
 is there an escape — straight at 3 px a step in one of the 8 directions, each axis stopping at
 the last whole step before the screen's bound, so every step is a valid action — that keeps
 the car clear of the pedestrian's rect grown by ``reach`` px a step, for ``horizon`` steps,
