@@ -24,6 +24,8 @@ from jaxcross.core.types import (
     NUM_ACTIONS,
     PED_H,
     PED_W,
+    SCREEN_H,
+    SCREEN_W,
     stack_params,
 )
 from jaxcross.learn import evaluate as ev
@@ -91,44 +93,48 @@ def test_where_every_move_is_within_reach_the_mask_is_left_as_it_was():
 
 
 def _escapes_by_driving(car, ped, horizon):
-    """bool[25], step by step: after each valid move, does one of the 8 straight escapes — every
-    step the fastest valid action that keeps its heading on the axes that still have a whole
-    step of room — stay clear of the pedestrian's rect grown by 2 px a step?"""
-    move_of = {tuple(m): a for a, m in enumerate(ACTION_MOVES)}
-    out = np.zeros(NUM_ACTIONS, bool)
-    for a, move in enumerate(ACTION_MOVES):
-        for heading in DIRECTIONS:
-            pos, ok = np.asarray(car) + move, True
-            for k in range(1, horizon + 1):
-                grow = PED_REACH * k
-                if (pos[0] < ped[0] + PED_W + grow and ped[0] - grow < pos[0] + CAR_W
-                        and pos[1] < ped[1] + PED_H + grow and ped[1] - grow < pos[1] + CAR_H):
-                    ok = False
-                    break
-                valid = np.asarray(dynamics.action_mask(jnp.asarray(pos)))
-                step = heading * ESCAPE_SPEED
-                for axis in (0, 1):  # an axis without a whole step of room stops
-                    probe = np.zeros(2, int)
-                    probe[axis] = step[axis]
-                    if step[axis] and not valid[move_of[tuple(probe)]]:
-                        step[axis] = 0
-                if step.any():
-                    assert valid[move_of[tuple(step)]], (pos, step)  # a valid action
-                pos = pos + step
-            out[a] |= ok
-    return out
+    """bool[25], step by step: after each move, does one of the 8 straight escapes — every step
+    3 px along its heading on the axes whose next step keeps the car's centre on screen — stay
+    clear of the pedestrian's rect grown by 2 px a step? Also every (position, escape step) it
+    drove, to check against the env's own action masks."""
+    half = np.array([CAR_W // 2, CAR_H // 2])
+    screen = np.array([SCREEN_W, SCREEN_H])
+    pos = np.asarray(car, float) + ACTION_MOVES[:, None, :] + np.zeros((1, 8, 2))  # [25, 8, 2]
+    ok, driven = np.ones((NUM_ACTIONS, 8), bool), []
+    for k in range(1, horizon + 1):
+        grow = PED_REACH * k
+        hit = ((pos[..., 0] < ped[0] + PED_W + grow) & (ped[0] - grow < pos[..., 0] + CAR_W)
+               & (pos[..., 1] < ped[1] + PED_H + grow) & (ped[1] - grow < pos[..., 1] + CAR_H))
+        ok &= ~hit
+        step = np.broadcast_to(DIRECTIONS * ESCAPE_SPEED, pos.shape)
+        centre = pos + half + step
+        step = np.where((centre >= 0) & (centre < screen), step, 0)  # that axis stops
+        driven.append((pos.reshape(-1, 2).copy(), step.reshape(-1, 2).copy()))
+        pos = pos + step
+    return ok.any(1), driven
 
 
 def test_escapes_are_the_moves_a_step_by_step_straight_escape_keeps_clear_after():
-    """``escapes`` against an independent drive of every escape with the env's own action
-    masks, on random states near the pedestrian and near the screen's edges."""
+    """``escapes`` against an independent drive of every escape, on random states near the
+    pedestrian and near the screen's edges; every step of the drives is a valid action by the
+    env's own action mask (or standing still, where both axes have stopped)."""
     rng = np.random.default_rng(1)
+    move_of = {tuple(m): a for a, m in enumerate(ACTION_MOVES)}
+    positions, actions = [], []
     for _ in range(40):
         car = rng.integers([-30, -15], [610, 465])
         ped = car + rng.integers([-90, -90], [90, 90])
-        want = _escapes_by_driving(car, ped, horizon=24)
+        want, driven = _escapes_by_driving(car, ped, horizon=24)
         got = np.asarray(escapes(features(car, ped), horizon=24))
         np.testing.assert_array_equal(got, want, err_msg=f"{car} {ped}")
+        for pos, step in driven:
+            inside = ((pos + [CAR_W // 2, CAR_H // 2] >= 0)
+                      & (pos + [CAR_W // 2, CAR_H // 2] < [SCREEN_W, SCREEN_H])).all(1)
+            positions.append(pos[inside].astype(np.int32))  # the valid first moves' drives
+            actions.append([move_of[tuple(m)] for m in step[inside].astype(int)])
+    positions, actions = np.concatenate(positions), np.concatenate(actions)
+    valid = np.asarray(jax.jit(jax.vmap(dynamics.action_mask))(jnp.asarray(positions)))
+    assert valid[np.arange(len(actions)), actions].all()
     assert np.asarray(escapes(features((100, 200)))).all()  # no pedestrian: all escape
 
 
