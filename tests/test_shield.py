@@ -120,13 +120,15 @@ def test_escapes_are_the_moves_a_step_by_step_straight_escape_keeps_clear_after(
     env's own action mask (or standing still, where both axes have stopped)."""
     rng = np.random.default_rng(1)
     move_of = {tuple(m): a for a, m in enumerate(ACTION_MOVES)}
-    positions, actions = [], []
-    for _ in range(40):
-        car = rng.integers([-30, -15], [610, 465])
-        ped = car + rng.integers([-90, -90], [90, 90])
-        want, driven = _escapes_by_driving(car, ped, horizon=24)
-        got = np.asarray(escapes(features(car, ped), horizon=24))
+    positions, actions, blocked = [], [], 0
+    anywhere = [(rng.integers([-30, -15], [610, 465]), (-90, -90), (90, 90)) for _ in range(40)]
+    top_edge = [(rng.integers([-30, -15], [610, -5]), (-40, 20), (70, 100)) for _ in range(40)]
+    for car, low, high in anywhere + top_edge:  # on the top edge, with the walker beneath
+        ped = car + rng.integers(low, high)
+        want, driven = _escapes_by_driving(car, ped, horizon=48)
+        got = np.asarray(escapes(features(car, ped), horizon=48))
         np.testing.assert_array_equal(got, want, err_msg=f"{car} {ped}")
+        blocked += int((~want).sum())
         for pos, step in driven:
             inside = ((pos + [CAR_W // 2, CAR_H // 2] >= 0)
                       & (pos + [CAR_W // 2, CAR_H // 2] < [SCREEN_W, SCREEN_H])).all(1)
@@ -135,6 +137,7 @@ def test_escapes_are_the_moves_a_step_by_step_straight_escape_keeps_clear_after(
     positions, actions = np.concatenate(positions), np.concatenate(actions)
     valid = np.asarray(jax.jit(jax.vmap(dynamics.action_mask))(jnp.asarray(positions)))
     assert valid[np.arange(len(actions)), actions].all()
+    assert blocked > 100  # the states hold moves without an escape, not only free ones
     assert np.asarray(escapes(features((100, 200)))).all()  # no pedestrian: all escape
 
 
