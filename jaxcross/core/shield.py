@@ -45,23 +45,20 @@ import numpy as np
 from jaxcross.core.types import (
     ACTION_MOVES,
     CAR_H,
+    CAR_HIGH,
+    CAR_LOW,
     CAR_W,
     DIRECTIONS,
     KEY_STEP,
     PED_H,
     PED_W,
-    SCREEN_H,
-    SCREEN_W,
 )
 from jaxcross.spec import ESCAPE_HORIZON
 
 PED_REACH = KEY_STEP
 """px per axis a pedestrian can move in one step: what the shield keeps clear."""
 
-ESCAPE_SPEED = 3  # px per axis per step of an escape: the car's fastest move
-# The car's top-left range in which its centre stays on screen (``dynamics.action_mask``).
-_CAR_LOW = (-(CAR_W // 2), -(CAR_H // 2))
-_CAR_HIGH = (SCREEN_W - 1 - CAR_W // 2, SCREEN_H - 1 - CAR_H // 2)
+ESCAPE_SPEED = int(np.abs(ACTION_MOVES).max())  # px per axis per step: the car's fastest move
 # Every action's move, and every escape's direction, per axis as an index: move + 3, sign + 1.
 _MOVE_INDEX = np.asarray(ACTION_MOVES) + ESCAPE_SPEED
 _ESCAPE = np.ones((3, 3), bool)
@@ -106,8 +103,8 @@ def escapes(features: jax.Array, horizon: int = ESCAPE_HORIZON,
     last whole step before the screen's bound) that keeps it clear for ``horizon`` steps, the
     move's own included. ``horizon`` = 1 is ``~reachable``."""
     car, ped, present = features[0:2], features[8:10], features[10] > 0
-    x = _axis_overlaps(car[0], ped[0], _CAR_LOW[0], _CAR_HIGH[0], CAR_W, PED_W, horizon, reach)
-    y = _axis_overlaps(car[1], ped[1], _CAR_LOW[1], _CAR_HIGH[1], CAR_H, PED_H, horizon, reach)
+    x = _axis_overlaps(car[0], ped[0], CAR_LOW[0], CAR_HIGH[0], CAR_W, PED_W, horizon, reach)
+    y = _axis_overlaps(car[1], ped[1], CAR_LOW[1], CAR_HIGH[1], CAR_H, PED_H, horizon, reach)
     # [move x, move y, sign x, sign y]: some step of the escape overlaps on both axes.
     hit = jnp.any((x[:, None, :, None] & y[None, :, None, :]) != 0, -1)
     clear = jnp.any(~hit & _ESCAPE, (-2, -1)).astype(jnp.float32)

@@ -32,6 +32,10 @@ SCREEN_W, SCREEN_H = 640, 480
 ROAD_RECT = (0, 192, 640, 96)
 FOOTPATH_RECT = (288, 0, 64, 480)
 CAR_W, CAR_H = 60, 30
+# The car's top-left range (inclusive) in which its centre stays on screen: what the action
+# mask keeps it in (``dynamics.action_mask``).
+CAR_LOW = (-(CAR_W // 2), -(CAR_H // 2))
+CAR_HIGH = (SCREEN_W - 1 - CAR_W // 2, SCREEN_H - 1 - CAR_H // 2)
 PED_W, PED_H = 16, 25
 NUM_ACTIONS = 25
 NOOP = 24

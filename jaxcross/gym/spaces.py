@@ -8,6 +8,8 @@ from gymnasium import spaces
 
 from jaxcross.core.types import (
     CAR_H,
+    CAR_HIGH,
+    CAR_LOW,
     CAR_W,
     GOAL_POINT,
     NUM_ACTIONS,
@@ -33,9 +35,8 @@ def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
     gets a car's bounds, and sizes range from 0, so no entry has low == high (Gymnasium warns
     about those on every ``make``). Pedestrian: at most one step (< 32 px) off screen, zeros once
     gone."""
-    half_w, half_h = CAR_W // 2, CAR_H // 2
-    car_low = [-half_w, -half_h, 0, 0]
-    car_high = [SCREEN_W - 1 - half_w, SCREEN_H - 1 - half_h, CAR_W, CAR_H]
+    car_low = [*CAR_LOW, 0, 0]
+    car_high = [*CAR_HIGH, CAR_W, CAR_H]
     low = np.array(
         [*car_low, *car_low, -PED_MARGIN - PED_W, -PED_MARGIN - PED_H, 0, 0,
          GOAL_POINT[:, 0].min(), GOAL_POINT[:, 1].min()], np.float32)
