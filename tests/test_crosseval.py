@@ -160,6 +160,22 @@ def test_cross_statistics_on_hand_made_returns():
                             ["a", "b", "c"])[0] == {"policy": "c", "rewards": 3}
 
 
+def test_reward_agreement_on_hand_made_means():
+    """Rewards that order the policies alike agree fully whatever their scale; two rewards that
+    order them oppositely disagree fully; a third that ranks them as the first sits between;
+    rank ties take their mean rank; a reward that tells no policy apart is left out."""
+    quality = np.array([[0.0], [1.0], [2.0], [3.0]])
+    assert ce.reward_agreement(np.hstack([quality, 10 * quality - 5])) == pytest.approx(1.0)
+    assert ce.reward_agreement(np.hstack([quality, -quality])) == pytest.approx(-1.0)
+    assert ce.reward_agreement(np.hstack([quality, -quality, quality])) == pytest.approx(-1 / 3)
+    tied = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 1.0], [3.0, 1.0]])  # ranks 1.5 1.5 3.5 3.5
+    assert ce.reward_agreement(tied) == pytest.approx(np.corrcoef([1, 2, 3, 4],
+                                                                  [1.5, 1.5, 3.5, 3.5])[0, 1])
+    flat = np.hstack([quality, -quality, np.ones((4, 1))])
+    assert ce.reward_agreement(flat) == pytest.approx(-1.0)
+    assert math.isnan(ce.reward_agreement(quality))
+
+
 def test_identical_copies_tie(shared_data, tmp_path):
     """A zoo of two identical copies of one model (under two θ names): every comparison is a
     tie, so the pairwise win rate is 50% and each copy is best under its own reward."""
@@ -176,6 +192,7 @@ def test_identical_copies_tie(shared_data, tmp_path):
     assert data["policies"] == ["1.0_1.0_1.0", "3.0_0.33_1.0"] == data["rewards"]
     assert data["own_best_share"] == 1.0 and data["pairwise_win_rate"] == 0.5
     assert data["collision_free"] == {"own_best_share": 1.0, "pairwise_win_rate": 0.5}
+    assert data["median_own_rank"] == 1.0 and data["reward_agreement"] == "nan"  # no order at all
     assert data["episodes"] == 6 and data["seed"] == 2 and data["preset"] == "paper"
     m = np.asarray(data["mean_return"])
     assert m.shape == (2, 2) and m[0, 0] == m[1, 0] and m[0, 1] == m[1, 1]

@@ -31,6 +31,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.stats import rankdata
 
 from jaxcross.core.presets import make_params
 from jaxcross.core.reward import with_penalties
@@ -206,6 +207,20 @@ def _own_rank(mean: np.ndarray) -> np.ndarray:
     return 1 + (mean > diag[None, :]).sum(axis=0)
 
 
+def reward_agreement(mean: np.ndarray) -> float:
+    """How alike the rewards rank the policies: the mean Spearman correlation between every two
+    rewards' orderings of the policies (columns of ``mean`` [policy, reward], ties at their mean
+    rank). Near 1, the policies differ in something every reward values alike (safety, wasted
+    steps), not in what the rewards trade differently, so no policy can be best at its own reward
+    but by luck; NaN with fewer than two rewards, or if no reward tells two policies apart."""
+    ranks = rankdata(np.asarray(mean, float), axis=0)
+    spread = ranks.std(axis=0) > 0
+    if spread.sum() < 2:
+        return float("nan")
+    corr = np.corrcoef(ranks[:, spread].T)
+    return float(corr[~np.eye(len(corr), dtype=bool)].mean())
+
+
 def cross_evaluate_layers(layers, shift, scale, params: EnvParams, names: Sequence[str],
                           thetas: Sequence, preset: str, *, episodes: int = 200, seed: int = 0,
                           horizon: int = HORIZON, models_per_batch: int = 16,
@@ -234,6 +249,8 @@ def cross_evaluate_layers(layers, shift, scale, params: EnvParams, names: Sequen
         "collision_free": {"own_best_share": stats["own_best_share_collision_free"],
                            "pairwise_win_rate": stats["pairwise_win_rate_collision_free"]},
         "best_policies": best_policies(mean, policy_names),
+        "reward_agreement": reward_agreement(mean),
+        "median_own_rank": float(np.median(rank)),
         "own": {n: {"own_best": bool(stats["own_best"][k]),
                     "own_best_collision_free": bool(stats["own_best_collision_free"][k]),
                     "beaten_by": int((stats["outcome"][k] < 0).sum()),
@@ -281,4 +298,7 @@ def summary_lines(result: dict) -> list[str]:
         f"collision-free episodes: own-best share {free['own_best_share']:.1%}, pairwise win "
         f"rate {free['pairwise_win_rate']:.1%}",
         f"best under the most rewards: {top}",
+        f"rewards' agreement on the policies' order (mean Spearman ρ): "
+        f"{result['reward_agreement']:.2f}; each policy's median rank under its own reward: "
+        f"{result['median_own_rank']:g} of {n} (chance: {(n + 1) / 2:g})",
     ]
