@@ -1,6 +1,7 @@
 """jaxcross.learn.crosseval: the per-variant step rewards equal the env's, the cross-evaluation's
 returns equal the env's own on each policy's own reward, identical policies tie, the paired
-2-SE rule on hand-made numbers, −∞ returns, the CLI and the heat map."""
+2-SE rule and the rewards' agreement on hand-made numbers, −∞ returns, the CLI and the heat
+map."""
 
 from __future__ import annotations
 

@@ -211,8 +211,8 @@ def reward_agreement(mean: np.ndarray) -> float:
     """How alike the rewards rank the policies: the mean Spearman correlation between every two
     rewards' orderings of the policies (columns of ``mean`` [policy, reward], ties at their mean
     rank). Near 1, the policies differ in something every reward values alike (safety, wasted
-    steps), not in what the rewards trade differently, so no policy can be best at its own reward
-    but by luck; NaN with fewer than two rewards, or if no reward tells two policies apart."""
+    steps), not in what the rewards trade differently: a policy best under its own reward is then
+    best under all of them. NaN with fewer than two rewards that tell policies apart."""
     ranks = rankdata(np.asarray(mean, float), axis=0)
     spread = ranks.std(axis=0) > 0
     if spread.sum() < 2:
