@@ -92,13 +92,17 @@ def test_where_every_move_is_within_reach_the_mask_is_left_as_it_was():
     np.testing.assert_array_equal(shield_mask(f, mask), mask)
 
 
+def _centre_on_screen(pos):
+    """Per axis: does a car with top-left ``pos`` [..., 2] have its centre on screen?"""
+    centre = pos + [CAR_W // 2, CAR_H // 2]
+    return (centre >= 0) & (centre < [SCREEN_W, SCREEN_H])
+
+
 def _escapes_by_driving(car, ped, horizon):
     """bool[25], step by step: after each move, does one of the 8 straight escapes — every step
     3 px along its heading on the axes whose next step keeps the car's centre on screen — stay
     clear of the pedestrian's rect grown by 2 px a step? Also every (position, escape step) it
     drove, to check against the env's own action masks."""
-    half = np.array([CAR_W // 2, CAR_H // 2])
-    screen = np.array([SCREEN_W, SCREEN_H])
     pos = np.asarray(car, float) + ACTION_MOVES[:, None, :] + np.zeros((1, 8, 2))  # [25, 8, 2]
     ok, driven = np.ones((NUM_ACTIONS, 8), bool), []
     for k in range(1, horizon + 1):
@@ -107,8 +111,7 @@ def _escapes_by_driving(car, ped, horizon):
                & (pos[..., 1] < ped[1] + PED_H + grow) & (ped[1] - grow < pos[..., 1] + CAR_H))
         ok &= ~hit
         step = np.broadcast_to(DIRECTIONS * ESCAPE_SPEED, pos.shape)
-        centre = pos + half + step
-        step = np.where((centre >= 0) & (centre < screen), step, 0)  # that axis stops
+        step = np.where(_centre_on_screen(pos + step), step, 0)  # that axis stops
         driven.append((pos.reshape(-1, 2).copy(), step.reshape(-1, 2).copy()))
         pos = pos + step
     return ok.any(1), driven
@@ -130,8 +133,7 @@ def test_escapes_are_the_moves_a_step_by_step_straight_escape_keeps_clear_after(
         np.testing.assert_array_equal(got, want, err_msg=f"{car} {ped}")
         blocked += int((~want).sum())
         for pos, step in driven:
-            inside = ((pos + [CAR_W // 2, CAR_H // 2] >= 0)
-                      & (pos + [CAR_W // 2, CAR_H // 2] < [SCREEN_W, SCREEN_H])).all(1)
+            inside = _centre_on_screen(pos).all(1)
             positions.append(pos[inside].astype(np.int32))  # the valid first moves' drives
             actions.append([move_of[tuple(m)] for m in step[inside].astype(int)])
     positions, actions = np.concatenate(positions), np.concatenate(actions)
