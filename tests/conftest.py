@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import ast
 import atexit
+import gc
 import json
 import os
 import shutil
@@ -42,6 +44,20 @@ SMALL_RUN = ["--quick", "--seed", "0", "--base-iterations", "250", "--finetune-i
 each, evaluation and export."""
 SMALL_ZOO_GROUP = "small-zoo"
 """The xdist group of every test that takes ``small_zoo``: one worker, so the run is made once."""
+
+
+def parse_source(path: Path) -> ast.Module:
+    """``path`` parsed, with the garbage collector held off: CPython 3.11's AST conversion keeps
+    its recursion depth in interpreter state, and a finalizer that runs inside it and formats a
+    traceback (3.11 parses the line to place the carets) breaks it with "AST constructor recursion
+    depth mismatch" (CPython gh-106905). orbax leaves such finalizers behind when a restore of a
+    damaged checkpoint fails: asyncio tasks whose exceptions nobody retrieved."""
+    text = path.read_text(encoding="utf-8")
+    gc.disable()
+    try:
+        return ast.parse(text, filename=str(path))
+    finally:
+        gc.enable()
 
 
 def train_process(args, devices: int, **kw) -> subprocess.Popen:

@@ -10,6 +10,7 @@ run folder exactly as it was (or not created)."""
 from __future__ import annotations
 
 import dataclasses
+import gc
 import importlib
 import json
 import math
@@ -348,6 +349,7 @@ def test_a_cut_or_foreign_checkpoint_is_refused_in_one_line(tmp_path):
             data.write_bytes(data.read_bytes()[:5])
     with pytest.raises(runner.CheckpointError, match="unreadable"):
         ckpt.restore(1, tree)
+    gc.collect()  # orbax's failed reads leave asyncio tasks to log here, not in a later test
     (tmp_path / "base" / "1" / "default" / "_METADATA").write_text("not a checkpoint")
     with pytest.raises(runner.CheckpointError, match="unreadable"):
         runner.PhaseCheckpoints(tmp_path / "base").restore(1, tree)

@@ -9,6 +9,7 @@ import ast
 from pathlib import Path
 
 import pytest
+from conftest import parse_source
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "jaxcross"
@@ -18,7 +19,7 @@ def _imports(path: Path) -> set[str]:
     """Every module ``path`` imports, as dotted names (``from a import b`` gives ``a`` and
     ``a.b``, so a submodule imported by name counts)."""
     names = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in ast.walk(parse_source(path)):
         if isinstance(node, ast.Import):
             names |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom):

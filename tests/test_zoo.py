@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import safetensors.numpy as stnp
+from conftest import parse_source
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -616,7 +617,7 @@ def test_zoo_module_needs_no_jax():
 def _imported(source: Path) -> set[str]:
     """The modules ``source`` imports (absolute imports, dotted names)."""
     names = set()
-    for node in ast.walk(ast.parse(source.read_text())):
+    for node in ast.walk(parse_source(source)):
         if isinstance(node, ast.Import):
             names |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.level == 0:
