@@ -81,7 +81,7 @@ def zoo_corners(zoo, rows, pedestrian: str, episodes: int, seed: int) -> dict:
     layers, shift, scale = ev.zoo_layers(zoo)
     layers = [(w[rows], b[rows]) for w, b in layers]
     models = [zoo.models[i] for i in rows]
-    params = ev.params_for_models(models, "paper", pedestrian, zoo.observes_motion)
+    params = ev.params_for_models(models, "paper", pedestrian, **zoo.observation)
     metrics = ev.evaluate_layers(layers, shift, scale, params, episodes=episodes, seed=seed)
     kept = ("goal_rate", "collision_rate", "mean_return", *sum(plots.GOVERNED.values(), ()))
     return {m.name: {k: r[k] for k in kept} for m, r in zip(models, metrics, strict=True)}

@@ -174,7 +174,7 @@ class App:
         self.viewport = Renderer.viewport(self.window_size)
         self.clock = pygame.time.Clock()
         renderer = Renderer()
-        live.warm_up(env_params(self.config, _linear_plan(), self.zoo.observes_motion))
+        live.warm_up(env_params(self.config, _linear_plan(), self.zoo.observation))
         try:
             if self.session is None:
                 self.show(screens.IdDialog(self._check_id))
@@ -201,7 +201,7 @@ class App:
         self.show(screens.TextPage("leadin", f"Trial {plan.trial} of {n}",
                                    "Walk the pedestrian across when you are ready.",
                                    "press SPACE to start"))
-        params = env_params(self.config, plan, self.zoo.observes_motion)
+        params = env_params(self.config, plan, self.zoo.observation)
         driver = self._driver(plan, live)
         episode = live.LiveEpisode(params, driver,
                                    ped_control="keyboard", colour=plan.colour,

@@ -75,9 +75,9 @@ class BatchRunner:
         for m in zoo.models:
             reward = "fixed" if m.reward == "fixed" else "shaped"
             params.append(walking(make_params(preset, m.theta or LINEAR, reward,
-                                              observe_motion=zoo.observes_motion)))
+                                              **zoo.observation)))
         params.append(walking(make_params(preset, LINEAR, "shaped",
-                                          observe_motion=zoo.observes_motion)))
+                                          **zoo.observation)))
         self.human_params = len(params) - 1
         self.params = stack_params(params)
         self.horizon = int(np.max(np.asarray(self.params.time_limit)))

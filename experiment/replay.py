@@ -107,12 +107,13 @@ DEFAULT_MODEL = BASE_NAME
 
 
 def _load_models(zoo_path: str, names) -> list[tuple]:
-    """``(network, info, observes_motion)`` of each named model of one zoo (loaded once)."""
+    """``(network, info, observation)`` of each named model of one zoo (loaded once;
+    ``observation``: ``Zoo.observation``)."""
     from jaxcross import zoo as zoo_mod  # numpy-only loader
 
     try:
         zoo = zoo_mod.load(zoo_path)
-        return [(zoo.model(name), zoo.info(name), zoo.observes_motion) for name in names]
+        return [(zoo.model(name), zoo.info(name), zoo.observation) for name in names]
     except zoo_mod.ZooError as e:
         raise ReplayError(str(e)) from None
 
@@ -151,7 +152,7 @@ def _check(args) -> None:
             raise ReplayError("--walker names the random pedestrian; it has no keyboard one")
 
 
-def _model_params(info, args, observe_motion: bool):
+def _model_params(info, args, observation: dict[str, bool]):
     """The env params a zoo model plays in: its reward, the preset, the chosen pedestrian and
     the observation its zoo expects."""
     from jaxcross.core.presets import make_params
@@ -159,7 +160,7 @@ def _model_params(info, args, observe_motion: bool):
     preset = args.preset or "paper"
     fixed = info.reward == "fixed" or info.theta is None
     return make_params(preset, (0, 0, 0) if fixed else info.theta, "fixed" if fixed else "shaped",
-                       pedestrian=args.walker, observe_motion=observe_motion)
+                       pedestrian=args.walker, **observation)
 
 
 def _episode_setups(args) -> list[tuple[int, int, str]]:
@@ -195,8 +196,8 @@ def plan(args) -> list[Callable]:
     factories = []
     if args.zoo is not None:
         names = args.compare or [args.model or DEFAULT_MODEL]
-        models = [(net, info, _model_params(info, args, motion))
-                  for net, info, motion in _load_models(args.zoo, names)]
+        models = [(net, info, _model_params(info, args, observation))
+                  for net, info, observation in _load_models(args.zoo, names)]
         for setup in _episode_setups(args):
 
             def make(setup=setup):

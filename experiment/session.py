@@ -292,15 +292,15 @@ def _draw_schedule(config: SessionConfig, drives: Sequence[HumanDrive]) -> list[
     return out
 
 
-def env_params(config: SessionConfig, plan: TrialPlan, observe_motion: bool = False):
+def env_params(config: SessionConfig, plan: TrialPlan, observation: dict | None = None):
     """The ``EnvParams`` a trial runs in: the preset, the model's θ/reward (rewards are only
     shown to researchers; the dynamics are the same for all), the observation the zoo expects
-    (``Zoo.observes_motion``), capped at ``max_steps``."""
+    (``Zoo.observation``, the flags of ``make_params``), capped at ``max_steps``."""
     from jaxcross.core.presets import make_params
 
     reward = "fixed" if plan.trial_type == "fixed" else "shaped"
     params = make_params(config.preset, plan.theta or LINEAR, reward,
-                         observe_motion=observe_motion)
+                         **(observation or {}))
     return cap_steps(params, config.max_steps)
 
 

@@ -710,3 +710,38 @@ def test_flat_uniform_draws_equal_jax_uniform(shape, dtype):
     np.testing.assert_array_equal(np.asarray(uniform(key, shape, dtype)),
                                   np.asarray(jax.random.uniform(key, shape, dtype)))
     assert uniform(key, shape, dtype).shape == shape
+
+
+def test_car_motion_observation_shows_the_cars_last_move_only_when_asked():
+    actions = [22, 13, 24, 5, 5, 17]  # right at 3 px, a diagonal at 2, the no-op, 1 px moves
+    for flag in (False, True):
+        params = jaxcross.make_params("paper", observe_car_motion=flag)
+        obs, state = jaxcross.reset_to(jax.random.key(0), params, 0)
+        assert np.asarray(obs.features[6:8]).tolist() == [0.0, 0.0]
+        for k, action in enumerate(actions):
+            obs, state, *_ = jaxcross.step(jax.random.key(k), state, action, params)
+            move = jaxcross.ACTION_MOVES[action].tolist() if flag else [0, 0]
+            assert np.asarray(obs.features[6:8]).tolist() == move, (flag, action)
+    assert not bool(jaxcross.paper_params().observe_car_motion)  # the published models' layout
+    assert not bool(jaxcross.reference_params().observe_car_motion)
+
+
+def test_with_car_motion_observed_the_heading_term_is_a_function_of_observation_and_action():
+    """The reason for the flag: the heading term rewards a move by its angle to the last one,
+    which the observation shows only with ``observe_car_motion``."""
+    from jaxcross.core.reward import heading_term
+
+    params = jaxcross.make_params("paper", pedestrian="mixture", observe_car_motion=True)
+    rng = np.random.default_rng(3)
+    obs, state = jaxcross.reset_to(jax.random.key(1), params, 1)
+    for k in range(120):
+        valid = np.flatnonzero(np.asarray(obs.action_mask))
+        action = int(rng.choice(valid))
+        seen = jnp.asarray(obs.features[6:8], jnp.int32)
+        obs2, state, _, term, trunc, info = jaxcross.step(jax.random.key(k), state, action, params)
+        move = jnp.asarray(jaxcross.ACTION_MOVES[action])
+        assert float(info["steering_term"]) == float(heading_term(move, seen)), k
+        if bool(term | trunc):
+            obs, state = jaxcross.reset_to(jax.random.key(100 + k), params, k % 2)
+        else:
+            obs = obs2

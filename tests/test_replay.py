@@ -101,10 +101,11 @@ def test_bad_zoos_are_refused_in_one_line(tiny_zoo, tmp_path, capsys):
 def test_the_published_zoo_loads(shared_data):
     from experiment.replay import _load_models
 
-    [(net, info, motion)] = _load_models(str(shared_data / "reference_zoo.safetensors"),
-                                         ["1.0_1.0_1.0"])
+    [(net, info, observation)] = _load_models(str(shared_data / "reference_zoo.safetensors"),
+                                              ["1.0_1.0_1.0"])
     assert info.theta == (0, 0, 0) and net.n_inputs == 14
-    assert motion is False  # the published models never saw the motion slot
+    # the published models never saw the unused slot's motion numbers
+    assert observation == {"observe_motion": False, "observe_car_motion": False}
 
 
 def test_shipped_human_drives_load_and_head_for_their_goal():

@@ -200,6 +200,14 @@ def test_round_trip(tmp_path):
     assert loaded.fixed().name == "fixed"
 
 
+def test_observation_flags_come_from_the_manifest_and_default_to_the_published_layout(tmp_path):
+    assert zoo.load(save_small(tmp_path / "old")).observation == {
+        "observe_motion": False, "observe_car_motion": False}
+    env = ENV | {"observe_motion": True, "observe_car_motion": True}
+    loaded = zoo.load(save_small(tmp_path / "new", env=env))
+    assert loaded.observation == {"observe_motion": True, "observe_car_motion": True}
+
+
 def test_input_scaling_and_other_depths(tmp_path):
     layers = [14, 5, 25]  # one hidden layer
     shift = np.arange(14, dtype=np.float64)

@@ -66,7 +66,7 @@ def observe(state: EnvState) -> Observation:
             state.car.astype(jnp.float32),
             jnp.array([CAR_W, CAR_H], jnp.float32),
             state.ped_motion.astype(jnp.float32),
-            jnp.zeros(2, jnp.float32),
+            state.car_motion.astype(jnp.float32),
             ped.astype(jnp.float32),
             dynamics.goal_point(state.direction).astype(jnp.float32),
         ]
@@ -96,6 +96,7 @@ def initial_state(direction, ped, params: EnvParams, *, kind=None, walker=None) 
         ped_kerb=jnp.array(False),
         ped_go=jnp.array(False),
         ped_motion=jnp.zeros(2, _float()),
+        car_motion=jnp.zeros(2, jnp.int32),
     )
 
 
@@ -175,7 +176,8 @@ def advance(state: EnvState, action, walked: dynamics.PedMove, params: EnvParams
                           ped_pause=walked.pause, ped_side=walked.side, ped_kerb=walked.kerb,
                           ped_go=walked.go,
                           ped_motion=jnp.where(params.observe_motion & state.ped_present,
-                                               ped - state.ped, 0.0).astype(state.ped.dtype))
+                                               ped - state.ped, 0.0).astype(state.ped.dtype),
+                          car_motion=jnp.where(params.observe_car_motion, move, 0))
     obs = observe(shown)
     stays = dynamics.ped_fully_on_screen(ped) | terminated | truncated
     next_state = shown.replace(ped_present=state.ped_present & stays)

@@ -150,6 +150,7 @@ def reference_params(exponents=(1.0, 1.0, 1.0), reward: str = "shaped") -> EnvPa
         ped_turn=0.0,
         ped_max_heading=0.0,
         observe_motion=False,
+        observe_car_motion=False,
         **_NO_WALKER,
     )
 
@@ -185,6 +186,7 @@ def paper_exponent_params(exponents, reward: str = "shaped") -> EnvParams:
         ped_turn=PAPER_PED_TURN,
         ped_max_heading=PAPER_PED_MAX_HEADING,
         observe_motion=False,
+        observe_car_motion=False,
         **_NO_WALKER,
     )
 
@@ -202,17 +204,20 @@ def paper_params(theta=(0, 0, 0), reward: str = "shaped") -> EnvParams:
 
 
 def make_params(preset: str = "paper", theta=(0, 0, 0), reward: str = "shaped",
-                pedestrian: str | None = None, observe_motion: bool = False) -> EnvParams:
+                pedestrian: str | None = None, observe_motion: bool = False,
+                observe_car_motion: bool = False) -> EnvParams:
     """Params of a preset by name, for a θ triple, with the preset's own pedestrian or a named
     one of ``PEDESTRIANS``; ``observe_motion`` shows the pedestrian's last displacement in the
-    observation's unused slot (what zoos trained with it expect; the published models do not)."""
+    observation's unused slot, ``observe_car_motion`` the car's own last move (what zoos
+    trained with them expect, ``Zoo.observation``; the published models expect neither)."""
     if preset == "paper":
         params = paper_params(theta, reward)
     elif preset == "reference":
         params = reference_params(_theta_exponents(theta), reward)
     else:
         raise ValueError(f"unknown preset {preset!r}; choose one of {PRESETS}")
-    params = params.replace(observe_motion=jnp.asarray(bool(observe_motion)))
+    params = params.replace(observe_motion=jnp.asarray(bool(observe_motion)),
+                            observe_car_motion=jnp.asarray(bool(observe_car_motion)))
     return params if pedestrian is None else with_pedestrian(params, pedestrian)
 
 

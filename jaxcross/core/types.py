@@ -13,8 +13,9 @@ Observation layout (raw pixels, as the original simulator)::
     [car left, car top, 60, 30,  0, 0, 0, 0,  ped left, ped top, 16, 25,  goal x, goal y]
 
 The four zeros are an unused second-vehicle slot — with ``EnvParams.observe_motion`` its first
-two numbers are the pedestrian's last displacement (dx, dy) in px; the pedestrian block is all
-zeros once the pedestrian has left the screen.
+two numbers are the pedestrian's last displacement (dx, dy) in px, with
+``EnvParams.observe_car_motion`` its last two the car's own last move (dx, dy) in px; the
+pedestrian block is all zeros once the pedestrian has left the screen.
 
 Actions: ``a < 24`` moves in direction ``a % 8`` at speed ``a // 8 + 1`` px; 24 is the no-op.
 """
@@ -105,6 +106,8 @@ class EnvState:
     ped_go: jax.Array  # bool[] a darting walker has started its dash
     ped_motion: jax.Array  # float[2] the pedestrian's last displacement as observed (zeros
     #                         unless EnvParams.observe_motion)
+    car_motion: jax.Array  # int32[2] the car's last move as observed (zeros unless
+    #                         EnvParams.observe_car_motion)
 
 
 @struct.dataclass
@@ -141,6 +144,9 @@ class EnvParams:
     observe_motion: jax.Array  # bool[] the observation's unused second-vehicle slot shows the
     #                             pedestrian's last displacement (dx, dy): a standing pedestrian
     #                             and a walking one look different (off: the original's zeros)
+    observe_car_motion: jax.Array  # bool[] the slot's last two numbers show the car's own last
+    #                                 move, the input of the heading term: without it the reward
+    #                                 depends on what the network cannot see (off: zeros)
     ped_speed: jax.Array  # float[] px per step (heading model)
     ped_turn: jax.Array  # float[] max heading change per step, radians (heading model)
     ped_max_heading: jax.Array  # float[] bound on |heading| around "up", radians (heading model)

@@ -6,6 +6,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from jaxcross.core.reward import MAX_SPEED
 from jaxcross.core.types import (
     CAR_H,
     CAR_HIGH,
@@ -31,14 +32,15 @@ class InvalidActionError(gymnasium.error.InvalidAction, ValueError):
 def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
     """(low, high) float32[14] of every observation the env can return.
 
-    Car: its centre stays on screen (the mask). The unused second-vehicle slot (always zeros)
-    gets a car's bounds, and sizes range from 0, so no entry has low == high (Gymnasium warns
-    about those on every ``make``). Pedestrian: at most one step (< 32 px) off screen, zeros once
-    gone."""
+    Car: its centre stays on screen (the mask). The unused second-vehicle slot (zeros, or the
+    pedestrian's last displacement and the car's last move, ±3 px at most) gets a car's
+    bounds, its last two from −3, and sizes range from 0, so no entry has low == high
+    (Gymnasium warns about those on every ``make``). Pedestrian: at most one step (< 32 px) off
+    screen, zeros once gone."""
     car_low = [*CAR_LOW, 0, 0]
     car_high = [*CAR_HIGH, CAR_W, CAR_H]
     low = np.array(
-        [*car_low, *car_low, -PED_MARGIN - PED_W, -PED_MARGIN - PED_H, 0, 0,
+        [*car_low, *CAR_LOW, -MAX_SPEED, -MAX_SPEED, -PED_MARGIN - PED_W, -PED_MARGIN - PED_H, 0, 0,
          GOAL_POINT[:, 0].min(), GOAL_POINT[:, 1].min()], np.float32)
     high = np.array(
         [*car_high, *car_high, SCREEN_W + PED_MARGIN, SCREEN_H + PED_MARGIN, PED_W, PED_H,

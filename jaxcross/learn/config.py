@@ -198,6 +198,14 @@ class TrainConfig:
     """The models see the pedestrian's last displacement in the observation's unused slot
     (EnvParams.observe_motion), so a pedestrian who stands and one who walks look different.
     Recorded in the manifest; everything that runs the zoo sets it from there."""
+    observe_car_motion: bool = True
+    """The models see the car's own last move in the slot's other two numbers
+    (EnvParams.observe_car_motion). The heading term rewards a move by its angle to the last
+    one, so without it the reward depends on what the network cannot see, and a turn it was
+    paid for looks the same as one it was charged for. On the default run it cut the variants'
+    direction changes from 24 to 16 an episode and moved the cross-evaluation's pairwise win
+    rate on collision-free episodes from 53% to 65% (docs/measurements.md, stop 37). Recorded in
+    the manifest, like observe_motion."""
     seed: int = 0
     """Master seed: every key of the run derives from it."""
     seeds_per_variant: int = 1
@@ -493,7 +501,7 @@ ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random
          "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0,
          "paper_share": 0.2, "select_paper_share": 0.2, "variant_select_collisions": 0.01,
          "fixed_average_iterations": 0, "export_select_episodes": 0, "linear_average_iterations": 0,
-         "walker_weights": "", "export_candidates": 1}
+         "walker_weights": "", "export_candidates": 1, "observe_car_motion": False}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 

@@ -278,7 +278,7 @@ def cross_evaluate_zoo(zoo, preset: str, *, episodes: int = 200, seed: int = 0,
     """``cross_evaluate_layers`` for a loaded ``jaxcross.zoo.Zoo`` (the preset's own pedestrian,
     or a named one)."""
     layers, shift, scale = zoo_layers(zoo)
-    params = params_for_models(zoo.models, preset, pedestrian, zoo.observes_motion)
+    params = params_for_models(zoo.models, preset, pedestrian, **zoo.observation)
     thetas = [m.theta if m.reward == "shaped" else None for m in zoo.models]
     result = cross_evaluate_layers(layers, shift, scale, params, zoo.names, thetas, preset,
                                    episodes=episodes, seed=seed, z=z, shield=shield)

@@ -22,12 +22,14 @@ from jaxcross.core.types import NUM_ACTIONS, OBS_SIZE
 from jaxcross.zoo.policy import mlp_q
 
 # Input normalisation inside the network, so exported weights take the raw 14 numbers:
-# x' = (x - INPUT_SHIFT) * INPUT_SCALE. Constant slots (car size, the rest of the unused
-# vehicle slot) map to 0; the pedestrian's last displacement (±2 px per axis, observed with
-# EnvParams.observe_motion, else 0) to ±1; its size to +1 while present and -1 once gone.
+# x' = (x - INPUT_SHIFT) * INPUT_SCALE. Constant slots (car size) map to 0; the pedestrian's
+# last displacement (±2 px per axis, observed with EnvParams.observe_motion, else 0) to ±1, the
+# car's last move (±3 px, EnvParams.observe_car_motion, else 0) to ±1; the pedestrian's size to
+# +1 while present and -1 once gone.
 INPUT_SHIFT = np.array([320, 240, 60, 30, 0, 0, 0, 0, 320, 240, 8, 12.5, 320, 240], np.float32)
 INPUT_SCALE = np.array(
-    [1 / 320, 1 / 240, 0, 0, 0.5, 0.5, 0, 0, 1 / 320, 1 / 240, 1 / 8, 1 / 12.5, 1 / 320, 1 / 240],
+    [1 / 320, 1 / 240, 0, 0, 0.5, 0.5, 1 / 3, 1 / 3, 1 / 320, 1 / 240, 1 / 8, 1 / 12.5, 1 / 320,
+     1 / 240],
     np.float32,
 )
 

@@ -403,18 +403,19 @@ def evaluate_suite(layers, shift, scale, params: EnvParams, pedestrians: Sequenc
 
 
 def params_for_models(models: Sequence, preset: str, pedestrian: str | None = None,
-                      observe_motion: bool = False) -> EnvParams:
+                      **observation: bool) -> EnvParams:
     """Stacked env params for zoo models (``jaxcross.zoo.ModelInfo``), by reward kind and θ,
-    with the preset's own pedestrian or a named one."""
+    with the preset's own pedestrian or a named one, and the observation flags of
+    ``make_params`` (``Zoo.observation``)."""
     rows = []
     for m in models:
         if m.reward == "fixed":
             rows.append(make_params(preset, BASE_THETA, reward="fixed", pedestrian=pedestrian,
-                                    observe_motion=observe_motion))
+                                    **observation))
         else:
             theta = m.theta if m.theta is not None else BASE_THETA  # make_params checks θ
             rows.append(make_params(preset, theta, reward="shaped", pedestrian=pedestrian,
-                                    observe_motion=observe_motion))
+                                    **observation))
     return stack_params(rows)
 
 
@@ -438,7 +439,7 @@ def evaluate_zoo(zoo, preset: str, *, episodes: int = 1000, seed: int = 0,
                  pedestrian: str | None = None, shield: bool = False) -> dict[str, dict]:
     """Metrics per model name for a loaded ``jaxcross.zoo.Zoo``."""
     layers, shift, scale = zoo_layers(zoo)
-    params = params_for_models(zoo.models, preset, pedestrian, zoo.observes_motion)
+    params = params_for_models(zoo.models, preset, pedestrian, **zoo.observation)
     results = evaluate_layers(layers, shift, scale, params, episodes=episodes, seed=seed,
                               shield=shield)
     return {m.name: r for m, r in zip(zoo.models, results, strict=True)}
@@ -448,7 +449,7 @@ def evaluate_zoo_suite(zoo, preset: str, pedestrians: Sequence[str], *, episodes
                        seed: int = 0, shield: bool = False) -> dict[str, dict[str, dict]]:
     """{pedestrian: {model name: metrics}} for a loaded zoo (``evaluate_suite``)."""
     layers, shift, scale = zoo_layers(zoo)
-    params = params_for_models(zoo.models, preset, observe_motion=zoo.observes_motion)
+    params = params_for_models(zoo.models, preset, **zoo.observation)
     suite = evaluate_suite(layers, shift, scale, params, pedestrians, episodes=episodes,
                            seed=seed, shield=shield)
     return {ped: {m.name: r for m, r in zip(zoo.models, rows, strict=True)}

@@ -58,7 +58,13 @@ def _params(specs: list[ModelSpec], cfg, pedestrian: str | None = None):
     name = cfg.pedestrian if pedestrian is None else pedestrian
     ped = None if name == "preset" else name
     return stack_params([make_params(cfg.preset, s.theta, reward=s.reward, pedestrian=ped,
-                                     observe_motion=cfg.observe_motion) for s in specs])
+                                     **observation(cfg)) for s in specs])
+
+
+def observation(cfg) -> dict[str, bool]:
+    """The observation flags of ``make_params`` the run trains with (and its manifest's
+    ``env`` records, for ``Zoo.observation``)."""
+    return {"observe_motion": cfg.observe_motion, "observe_car_motion": cfg.observe_car_motion}
 
 
 def _mixture(params, cfg, share: float, weights: np.ndarray | None = None):
@@ -492,7 +498,7 @@ def train_zoo(cfg, run_dir: Path, *, resume: bool = False, progress: bool = True
                "layers": [14, *cfg.hidden, 25],
                "input_shift": dqn.INPUT_SHIFT.tolist(), "input_scale": dqn.INPUT_SCALE.tolist()}
     env = {"preset": cfg.preset, "pedestrian": cfg.pedestrian,
-           "observe_motion": cfg.observe_motion,
+           **observation(cfg),
            "params": _env_summary(cfg.preset)}
     finish.step("export")
     if writer:

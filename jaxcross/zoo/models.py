@@ -16,6 +16,8 @@ from jaxcross.zoo.format import ZooError
 from jaxcross.zoo.policy import QNetwork, check_features, mlp_q
 from jaxcross.zoo.schema import HASH_KEY, MODEL_KEYS, normalise_legacy_name, theta_tuple
 
+OBSERVATION_FLAGS = ("observe_motion", "observe_car_motion")  # the manifest's env entries
+
 
 @dataclass(frozen=True)
 class ModelInfo:
@@ -83,11 +85,13 @@ class Zoo:
         return [m.name for m in self.models]
 
     @property
-    def observes_motion(self) -> bool:
-        """Whether the models expect the pedestrian's last displacement in the observation's
-        unused slot (``EnvParams.observe_motion``): the manifest's ``env.observe_motion``;
-        False for the published zoo and zoos trained before it existed."""
-        return bool((self.manifest.get("env") or {}).get("observe_motion", False))
+    def observation(self) -> dict[str, bool]:
+        """What the models expect in the observation's unused slot, as the keyword arguments
+        of ``jaxcross.make_params``: ``observe_motion`` (the pedestrian's last displacement)
+        and ``observe_car_motion`` (the car's own last move), each the manifest's ``env``
+        entry; False for the published zoo and for zoos trained before the flag existed."""
+        env = self.manifest.get("env") or {}
+        return {key: bool(env.get(key, False)) for key in OBSERVATION_FLAGS}
 
     @property
     def network(self) -> dict:
