@@ -195,6 +195,8 @@ def test_timeouts(preset, limit, terminal):
     (dict(preset="papr"), "unknown preset 'papr'"),
     (dict(reward="sparse"), "unknown reward 'sparse'"),
     (dict(render_mode="ascii"), "render_mode"),
+    (dict(observation={"observe_car_move": True}), "unknown flag.*'observe_car_move'"),
+    (dict(observation={"observe_car_motion": 1}), r"observation\['observe_car_motion'\] must be"),
 ])
 def test_bad_input_through_make(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -202,6 +204,25 @@ def test_bad_input_through_make(kwargs, match):
     if "render_mode" not in kwargs:
         with pytest.raises(ValueError, match=match):
             gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", **kwargs)
+
+
+def test_a_zoos_observation_fills_the_unused_slot_in_both_envs():
+    observation = {"observe_motion": True, "observe_car_motion": True}
+    env = gym.make(ENV_ID, observation=observation)
+    envs = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point",
+                        observation=observation)
+    obs, _ = env.reset(seed=0)
+    vec_obs, _ = envs.reset(seed=0)
+    for action in (22, 13, 13):  # 3 px in direction 6, then 2 px in direction 5
+        obs, *_ = env.step(action)
+        vec_obs, *_ = envs.step(np.array([action, 24]))
+        move = jaxcross.ACTION_MOVES[action].tolist()
+        assert obs[6:8].tolist() == move and vec_obs[0, 6:8].tolist() == move
+        assert vec_obs[1, 6:8].tolist() == [0, 0]  # the no-op
+        assert env.observation_space.contains(obs) and envs.observation_space.contains(vec_obs)
+    assert gym.make(ENV_ID).unwrapped.params.observe_car_motion.item() is False
+    env.close()
+    envs.close()
 
 
 # ----------------------------------------------------------------------------- rendering

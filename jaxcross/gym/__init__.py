@@ -20,6 +20,9 @@ Spaces (one env):
     (``scale_observation``: ``(x - jaxcross.learn.dqn.INPUT_SHIFT) * INPUT_SCALE``, positions
     in about [-1, 1], constant slots 0), bounds ``scaled_observation_bounds``: what a learner
     without its own normalisation (MaskablePPO's MLP) wants. ``final_obs`` is scaled alike.
+    ``observation=zoo.observation`` (``jaxcross.zoo.Zoo.observation``, e.g. ``{"observe_motion":
+    True, "observe_car_motion": True}``) fills the unused slot as that zoo's networks expect;
+    the default is the published layout (zeros).
   * action: ``Discrete(25)`` — ``a < 24`` moves in direction ``a % 8`` at ``a // 8 + 1`` px,
     24 is the no-op.
 

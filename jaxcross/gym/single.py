@@ -9,7 +9,6 @@ import jax
 import numpy as np
 from gymnasium import spaces
 
-from jaxcross.core.presets import make_params
 from jaxcross.core.types import NUM_ACTIONS, OBS_SIZE
 from jaxcross.gym import frames
 from jaxcross.gym.kernels import (
@@ -27,6 +26,7 @@ from jaxcross.gym.spaces import (
     check_action,
     check_direction,
     check_flag,
+    env_params,
     handed_out,
     reset_direction,
 )
@@ -39,8 +39,9 @@ class CrossingEnv(gymnasium.Env):
 
     def __init__(self, preset: str = "paper", theta=(0, 0, 0), reward: str = "shaped",
                  render_mode: str | None = None, direction: int | None = None,
-                 scaled: bool = False, shield: bool = False):
-        self.params = make_params(preset, theta, reward)
+                 scaled: bool = False, shield: bool = False,
+                 observation: dict | None = None):
+        self.params = env_params(preset, theta, reward, observation)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
                              f"None, got {render_mode!r}")

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from jaxcross.core.presets import make_params
 from jaxcross.core.reward import MAX_SPEED
 from jaxcross.core.types import (
     CAR_H,
@@ -21,6 +24,7 @@ from jaxcross.core.types import (
     SCREEN_W,
 )
 from jaxcross.learn.dqn import INPUT_SCALE, INPUT_SHIFT
+from jaxcross.zoo.models import OBSERVATION_FLAGS
 
 PED_MARGIN = 32  # px a present pedestrian can be off screen (one random step is < 20 px)
 
@@ -78,6 +82,19 @@ def check_flag(value, name: str) -> bool:
     if not isinstance(value, bool | np.bool_):
         raise ValueError(f"{name} must be True or False, got {value!r}")
     return bool(value)
+
+
+def env_params(preset: str, theta, reward: str, observation: Mapping | None):
+    """The env's ``make_params``, with the observation flags ``observation`` (a zoo's
+    ``Zoo.observation``, so its networks see what they were trained on; None: the published
+    layout); an unknown flag or a non-bool value is a ValueError naming it."""
+    flags = dict(observation or {})
+    unknown = sorted(set(flags) - set(OBSERVATION_FLAGS))
+    if unknown:
+        raise ValueError(f"observation: unknown flag(s) {', '.join(map(repr, unknown))}; "
+                         f"choose from {', '.join(OBSERVATION_FLAGS)}")
+    return make_params(preset, theta, reward,
+                       **{k: check_flag(v, f"observation[{k!r}]") for k, v in flags.items()})
 
 
 def check_direction(direction, where: str) -> int:

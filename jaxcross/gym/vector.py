@@ -12,7 +12,6 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from jaxcross.core.presets import make_params
 from jaxcross.core.types import GOAL_POINT, NUM_ACTIONS, RIGHT_TO_LEFT
 from jaxcross.gym import frames
 from jaxcross.gym.kernels import (
@@ -27,6 +26,7 @@ from jaxcross.gym.spaces import (
     check_actions,
     check_direction,
     check_flag,
+    env_params,
     handed_out,
     reset_direction,
 )
@@ -40,7 +40,8 @@ class CrossingVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int, preset: str = "paper", theta=(0, 0, 0),
                  reward: str = "shaped", direction: int | None = None,
-                 render_mode: str | None = None, scaled: bool = False, shield: bool = False):
+                 render_mode: str | None = None, scaled: bool = False, shield: bool = False,
+                 observation: dict | None = None):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or (
                 num_envs < 1):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
@@ -48,7 +49,7 @@ class CrossingVectorEnv(VectorEnv):
             raise ValueError(f"CrossingVectorEnv: render_mode must be 'rgb_array' (one frame per "
                              f"env) or None, got {render_mode!r}; for a window wrap it in "
                              f"gymnasium.wrappers.vector.HumanRendering")
-        self.params = make_params(preset, theta, reward)
+        self.params = env_params(preset, theta, reward, observation)
         self.preset, self.theta, self.reward_kind = preset, tuple(theta), reward
         self.render_mode = render_mode
         self.num_envs = int(num_envs)
