@@ -204,7 +204,7 @@ class TrainConfig:
     one, so without it the reward depends on what the network cannot see, and a turn it was
     paid for looks the same as one it was charged for. On the default run it cut the variants'
     direction changes from 24 to 16 an episode and moved the cross-evaluation's pairwise win
-    rate on collision-free episodes from 53% to 65% (docs/measurements.md, stop 37). Recorded in
+    rate on collision-free episodes from 53% to 61% (docs/measurements.md, stop 37). Recorded in
     the manifest, like observe_motion."""
     seed: int = 0
     """Master seed: every key of the run derives from it."""
