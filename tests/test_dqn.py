@@ -198,11 +198,12 @@ def test_network_scales_raw_inputs():
     net = dqn.QNetwork((4,))
     params = net.init(jax.random.key(1), jnp.zeros(OBS_SIZE))
     shifted = jnp.asarray(dqn.INPUT_SHIFT)
-    # The constant slots (car size, the rest of the unused vehicle slot) have scale 0:
-    # changing them does not change Q; the pedestrian's motion (slots 4, 5) does.
-    other = shifted.at[2:4].set(123.0).at[6:8].set(123.0)
+    # The constant slots (car size) have scale 0: changing them does not change Q; the
+    # pedestrian's motion (slots 4, 5) and the car's last move (slots 6, 7) do.
+    other = shifted.at[2:4].set(123.0)
     np.testing.assert_array_equal(np.asarray(net.apply(params, shifted)),
                                   np.asarray(net.apply(params, other)))
-    moving = shifted.at[4:6].set(2.0)
-    assert not np.array_equal(np.asarray(net.apply(params, shifted)),
-                              np.asarray(net.apply(params, moving)))
+    for slots in (slice(4, 6), slice(6, 8)):
+        moving = shifted.at[slots].set(2.0)
+        assert not np.array_equal(np.asarray(net.apply(params, shifted)),
+                                  np.asarray(net.apply(params, moving)))

@@ -173,6 +173,7 @@ def test_export_load_round_trip_gives_the_jax_networks_actions(straight, tmp_pat
     rng = np.random.default_rng(0)
     obs = rng.uniform(0, 640, (256, OBS_SIZE)).astype(np.float32)
     obs[:, 4:6] = rng.uniform(-2, 2, (256, 2))  # the pedestrian's motion, px per step
+    obs[:, 6:8] = rng.integers(-3, 4, (256, 2))  # the car's last move, px
     mask = rng.random((256, 25)) < 0.6
     mask[:, 24] = True
     net = dqn.QNetwork(CFG.hidden)
