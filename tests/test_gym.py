@@ -197,6 +197,7 @@ def test_timeouts(preset, limit, terminal):
     (dict(render_mode="ascii"), "render_mode"),
     (dict(observation={"observe_car_move": True}), "unknown flag.*'observe_car_move'"),
     (dict(observation={"observe_car_motion": 1}), r"observation\['observe_car_motion'\] must be"),
+    (dict(observation=["observe_car_motion"]), "observation must be a mapping"),
 ])
 def test_bad_input_through_make(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -88,6 +88,9 @@ def env_params(preset: str, theta, reward: str, observation: Mapping | None):
     """The env's ``make_params``, with the observation flags ``observation`` (a zoo's
     ``Zoo.observation``, so its networks see what they were trained on; None: the published
     layout); an unknown flag or a non-bool value is a ValueError naming it."""
+    if observation is not None and not isinstance(observation, Mapping):
+        raise ValueError(f"observation must be a mapping of flags (a zoo's Zoo.observation), "
+                         f"got {observation!r}")
     flags = dict(observation or {})
     unknown = sorted(set(flags) - set(OBSERVATION_FLAGS))
     if unknown:
