@@ -107,7 +107,8 @@ class EnvState:
     ped_motion: jax.Array  # float[2] the pedestrian's last displacement as observed (zeros
     #                         unless EnvParams.observe_motion)
     car_motion: jax.Array  # int32[2] the car's last move as observed (zeros unless
-    #                         EnvParams.observe_car_motion)
+    #                         EnvParams.observe_car_motion): ``observe`` reads the state alone,
+    #                         so what it shows is kept here, as with ped_motion
 
 
 @struct.dataclass

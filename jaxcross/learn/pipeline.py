@@ -25,6 +25,7 @@ from jaxcross.learn.evaluate import (
     suite_summary,
 )
 from jaxcross.spec import BASE_NAME, BASE_THETA, FIXED_NAME, TERMS, theta_to_exponent, variant_grid
+from jaxcross.zoo.models import OBSERVATION_FLAGS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,8 +64,8 @@ def _params(specs: list[ModelSpec], cfg, pedestrian: str | None = None):
 
 def observation(cfg) -> dict[str, bool]:
     """The observation flags of ``make_params`` the run trains with (and its manifest's
-    ``env`` records, for ``Zoo.observation``)."""
-    return {"observe_motion": cfg.observe_motion, "observe_car_motion": cfg.observe_car_motion}
+    ``env`` records, for ``Zoo.observation``): the settings of the same names."""
+    return {flag: getattr(cfg, flag) for flag in OBSERVATION_FLAGS}
 
 
 def _mixture(params, cfg, share: float, weights: np.ndarray | None = None):
