@@ -187,6 +187,8 @@ def test_a_bad_value_is_refused_in_one_line_and_nothing_is_written(tmp_path):
     (["--buffer-size", "1000"], "buffer_size", "1000"),
     (["--seed", "-1"], "seed", "-1"),
     (["--walker-weights", "sidesteps:many"], "walker_weights", "'many'"),
+    (["--finetune-successor", "true", "--finetune-action-gap", "0.5"],
+     "finetune.successor and finetune.action_gap", "set one of them"),
 ])
 def test_each_bad_value_is_named_with_its_field(tmp_path, cli, flags, field, value):
     out = tmp_path / "run"

@@ -7,6 +7,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 from conftest import SMALL_ZOO_GROUP
 
@@ -207,3 +208,142 @@ def test_the_heads_train_on_the_runs_paper_share_and_are_selected_on_the_selecti
                                                trained_weights.shape), rtol=1e-6)
     np.testing.assert_array_equal(np.asarray(flat.walker_weight),
                                   np.broadcast_to(standard, np.shape(flat.walker_weight)))
+
+
+def _zoo_heads(preset: str):
+    """The 125 variants and the fixed reward of ``preset``, as one group of heads [1, 126]."""
+    variants = [make_params(preset, v.theta) for v in variant_grid()]
+    variants.append(make_params(preset, (0, 0, 0), reward="fixed"))
+    return variants, jax.tree.map(lambda x: x[None], stack_params(variants))
+
+
+@pytest.mark.parametrize("preset", ["paper", "reference"])
+def test_successor_features_rebuild_every_heads_reward_on_real_transitions(preset):
+    """The features are fitted on random reward inputs; on the env's own transitions every
+    head's learning reward is still φ·basisₕ, within the stated tolerance."""
+    variants, params = _zoo_heads(preset)
+    cfg = trainer.LearnerConfig()
+    successor, error = relabel.successor_basis(params, cfg, [62])
+    assert error <= relabel.FEATURE_TOLERANCE
+    assert successor.basis.shape[1] == 126 and successor.basis.shape[2] <= 12
+    states, _, info = _random_transitions(variants[0], 600, seed=3)
+    terms = jnp.stack([info["speed_term"], info["position_term"], info["steering_term"]], -1)
+    flags = jnp.stack([info["collision"], info["offroad"], info["goal"]], -1)
+    wide = relabel.expand(jax.tree.map(lambda x: x[0], params), 1)
+    rewards = trainer.learning_reward(relabel.relabel(terms, flags, states.direction, wide),
+                                      wide, cfg).T  # [N, 126]
+    assert int(info["collision"].sum()) > 20 and int(info["goal"].sum()) > 20
+    features = rewards @ successor.project[0]
+    rebuilt = features @ successor.basis[0].T
+    np.testing.assert_allclose(np.asarray(rebuilt), np.asarray(rewards), rtol=0,
+                               atol=10 * relabel.FEATURE_TOLERANCE)
+
+
+def test_successor_heads_are_plain_mlps_and_every_head_starts_as_the_base():
+    _, params = _zoo_heads("paper")
+    successor, _ = relabel.successor_basis(params, trainer.LearnerConfig(), [62])
+    successor = jax.tree.map(lambda x: x[0], successor)
+    base = dqn.init_network(jax.random.key(0), (64, 64))
+    online = relabel.features_from_net(base, successor)
+    features = jax.random.uniform(jax.random.key(2), (5, 14)) * 400
+    apply = dqn.QNetwork((64, 64)).apply
+    view = relabel.heads_view(online, successor)
+    q_all = relabel.all_heads(view, features)  # [5, 126, 25]
+    np.testing.assert_allclose(np.asarray(q_all),
+                               np.broadcast_to(np.asarray(apply(base, features))[:, None],
+                                               q_all.shape), rtol=1e-3, atol=1e-3)
+    psi = relabel.psi(online, features)  # [5, F, 25]
+    np.testing.assert_allclose(np.asarray(q_all),
+                               np.einsum("bfa,hf->bha", np.asarray(psi),
+                                         np.asarray(successor.basis)), rtol=1e-4, atol=1e-4)
+    nets = relabel.head_nets(view)
+    for h in (0, 62, 125):
+        q = apply(jax.tree.map(lambda x, h=h: x[h], nets), features)
+        np.testing.assert_allclose(np.asarray(q), np.asarray(q_all[:, h]), rtol=1e-4, atol=1e-4)
+
+
+def test_successor_targets_follow_the_anchors_greedy_next_action():
+    """The loss is zero exactly when ψ(s, a) is the n-step features plus the target net's ψ at
+    the next action the anchor head's Q-values pick among the valid ones."""
+    _, params = _zoo_heads("paper")
+    successor, _ = relabel.successor_basis(params, trainer.LearnerConfig(), [62])
+    successor = jax.tree.map(lambda x: x[0], successor)
+    online = relabel.features_from_net(dqn.init_network(jax.random.key(0), (16, 16)), successor)
+    online = jax.tree.map(lambda x: x + 0.05 * jax.random.normal(jax.random.key(5), x.shape),
+                          online)
+    target = jax.tree.map(lambda x: x + 0.05 * jax.random.normal(jax.random.key(1), x.shape),
+                          online)
+    b = 6
+    obs = jax.random.uniform(jax.random.key(2), (b, 14)) * 400
+    next_obs = jax.random.uniform(jax.random.key(3), (b, 14)) * 400
+    action = jnp.arange(b, dtype=jnp.int32) * 4 % 25
+    terminated = jnp.array([False, True, False, False, True, False])
+    discount = jnp.full(b, 0.99)
+    batch = (obs, action, next_obs, terminated, discount)
+    cfg = trainer.LearnerConfig()
+    # ψ(s, a) of the online net, and the target written out
+    taken = np.asarray(relabel.psi(online, obs))[np.arange(b), :, np.asarray(action)]
+    q_anchor = np.einsum("bfa,f->ba", np.asarray(relabel.psi(online, next_obs)),
+                         np.asarray(successor.basis[62]))
+    mask = np.asarray(dqn.next_action_mask(next_obs))
+    best = np.argmax(np.where(mask, q_anchor, -np.inf), -1)
+    bootstrap = np.asarray(relabel.psi(target, next_obs))[np.arange(b), :, best]
+    rng = np.random.default_rng(0)
+    features = rng.normal(size=(b, taken.shape[1])).astype(np.float32)
+    td = features + 0.99 * np.where(np.asarray(terminated)[:, None], 0.0, bootstrap)
+    # features that make the target equal ψ(s, a): zero loss
+    exact = taken - (td - features)
+    loss = relabel._successor_loss(online, target, batch, jnp.asarray(exact), successor, cfg)[0]
+    assert float(loss) < 1e-10
+    off = relabel._successor_loss(online, target, batch, jnp.asarray(features), successor, cfg)
+    want = np.mean(np.asarray(optax.huber_loss(jnp.asarray(taken), jnp.asarray(td), delta=1.0)))
+    np.testing.assert_allclose(float(off[0]), want, rtol=1e-5)
+
+
+def test_successor_group_trains_every_head_from_one_net():
+    cfg = trainer.LearnerConfig(hidden=(32, 32), envs_per_model=16, buffer_size=4096,
+                                batch_size=64, learning_starts=512, lr=1e-3, lr_end=1e-3,
+                                iterations=600, chunk_iterations=300, n_step=3, max_hold=10)
+    _, params = _zoo_heads("paper")
+    successor, _ = relabel.successor_basis(params, cfg, [62])
+    start = jax.vmap(lambda s: relabel.features_from_net(
+        dqn.init_network(jax.random.key(0), (32, 32)), s))(successor)
+    groups = relabel.init_groups(jnp.stack([jax.random.key(3)]), params, cfg, start,
+                                 jnp.zeros((1, 126)), successor)
+    assert groups.buffer.rewards.shape[-1] == successor.basis.shape[-1]  # features, not rewards
+    chunk = relabel.make_chunk(cfg, sharding.model_mesh(1))
+    for _ in range(cfg.iterations // cfg.chunk_iterations):
+        groups = chunk(groups, params)
+    groups, report = relabel.take_stats(groups)
+    assert np.all(np.isfinite(report["loss"])) and report["episodes"].sum() > 0
+    moved = np.asarray(groups.online["features"]["kernel"][0]) - np.asarray(
+        start["features"]["kernel"][0])
+    assert np.abs(moved).max() > 1e-4
+    nets = relabel.group_nets(groups)  # every head exported as its own MLP
+    assert nets["params"]["Dense_2"]["kernel"].shape == (126, 32, 25)
+    assert not np.allclose(nets["params"]["Dense_2"]["kernel"][0],
+                           nets["params"]["Dense_2"]["kernel"][124])
+
+
+def test_a_successor_run_starts_every_head_of_every_group_as_the_base():
+    """``finetune.successor`` through the pipeline: two groups, each anchored on a head of its
+    own (the linear one where it has it), and every head's exported MLP is the base at the
+    start."""
+    from jaxcross.learn.config import TrainConfig
+    from jaxcross.learn.pipeline import ModelSpec, head_groups, phase_models
+
+    cfg = TrainConfig.quick({"buffer_size": 256, "finetune.groups": 2,
+                             "finetune.successor": True})
+    base = trainer.init_models(jax.random.key(0)[None], stack_params([make_params()]),
+                               cfg.base_learner)
+    net = jax.tree.map(lambda x: np.asarray(x[0]), trainer.PER_MODEL.nets(base))
+    variants = phase_models(cfg)[1]
+    specs = [*variants[60:65], ModelSpec("fixed#head", "fixed", (0, 0, 0))]  # 1.0_1.0_1.0: 2
+    groups, _, _ = head_groups(cfg, cfg.finetune_learner, specs, net)
+    np.testing.assert_array_equal(np.asarray(groups.successor.anchor), [2, 0])
+    nets = relabel.group_nets(groups)
+    for layer, weights in net["params"].items():
+        for name, value in weights.items():
+            np.testing.assert_allclose(np.asarray(nets["params"][layer][name]),
+                                       np.broadcast_to(value, (6, *value.shape)),
+                                       rtol=1e-4, atol=1e-5)

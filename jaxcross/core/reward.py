@@ -60,6 +60,8 @@ def _heading_table() -> np.ndarray:
 
 
 _HEADING = _heading_table()
+HEADING_VALUES = np.unique(_HEADING)
+"""Every value the heading term can take."""
 _SIDE = 2 * MAX_SPEED + 1
 
 

@@ -85,6 +85,9 @@ class LearnerConfig:
     n_step: int = 1
     action_gap: float = 0.0
     """Advantage learning's α (phase 2's multi-head learner only; 0 = plain DQN)."""
+    torso_warmup: int = 0
+    """Iterations after ``learning_starts`` in which only the output layers learn (phase 2's
+    successor features only)."""
     iterations: int = 10_000
     """Iterations of the phase."""
     chunk_iterations: int = 500
@@ -153,6 +156,20 @@ class FinetuneConfig(PhaseConfig):
     epsilon: float = 0.02
     """ε at the start of phase 2, decaying to epsilon_end over its first 20% (the original kept
     0.05)."""
+    successor: bool = False
+    """Phase 2 learns successor features (``relabel.Successor``) instead of independent heads:
+    one net predicts the discounted sums of the 12 features every head's reward is a linear
+    function of, under the linear head's greedy policy, and each variant drives greedily on
+    its own reward's combination of them (one step of policy improvement over that policy).
+    The variants share every weight, so what the net gets wrong it gets wrong for all of them
+    alike, where independent heads each had errors of their own. Phase 2 takes about half the
+    time, but the variants specialised less on the default run (cross-evaluation through the
+    shield: own-best 10.4% against 15.2%, pairwise 55.7% against 61.0%; docs/measurements.md,
+    stop 38), so it is not the default."""
+    torso_warmup: int = 0
+    """Iterations after the warm-up in which phase 2's successor features learn with the torso
+    held as phase 1 left it (``successor`` only): the feature layers first fit the base's
+    hidden features, a linear regression, before their errors reach the torso."""
     action_gap: float = 0.0
     """Advantage learning's α (Bellemare et al., 2016, "Increasing the Action Gap"): each
     head's TD target subtracts α·(V(s) − Q(s, a)) of its target network, so actions other
@@ -332,6 +349,7 @@ class TrainConfig:
         """Phase 2's learner: every variant a head of a multi-head network per group."""
         ft = self.finetune
         return self._learner(ft, epsilon_start=ft.epsilon, action_gap=ft.action_gap,
+                             torso_warmup=ft.torso_warmup,
                              learning_starts=max(ft.batch, ft.warmup * ft.envs))
 
     def _learner(self, phase: PhaseConfig, **own) -> LearnerConfig:
@@ -430,6 +448,7 @@ RANGES = {
     "finetune.groups": _AT_LEAST_1, "finetune.fixed_share": (lambda v: 0 <= v < 1, "in [0, 1)"),
     "finetune.warmup": _AT_LEAST_0, "finetune.epsilon": _PROBABILITY,
     "finetune.action_gap": (lambda v: 0 <= v < 1, "in [0, 1)"),
+    "finetune.torso_warmup": _AT_LEAST_0,
     "buffer_size": _AT_LEAST_1, "gamma": _RATE, "max_grad_norm": _POSITIVE, "tau": _RATE,
     "target_update_period": _AT_LEAST_1, "n_step": _AT_LEAST_1,
     "epsilon_end": _PROBABILITY, "reward_scale": _POSITIVE,
@@ -471,6 +490,10 @@ def _check_ranges(cfg: TrainConfig) -> None:
         if cfg.buffer_size % envs:
             raise ValueError(f"buffer_size ({cfg.buffer_size}) must be a multiple of "
                              f"{phase}.envs ({envs})")
+    if cfg.finetune.successor and cfg.finetune.action_gap:
+        raise ValueError("finetune.successor and finetune.action_gap do not go together: "
+                         "successor features evaluate one policy, advantage learning corrects "
+                         "each head's own; set one of them")
     rows = cfg.buffer_size // max(cfg.base.envs, cfg.finetune.envs)
     if cfg.n_step > rows:
         raise ValueError(f"n_step must be at most buffer_size / envs = {rows}, got {cfg.n_step}")
@@ -501,7 +524,8 @@ ADDED = {"finetune.action_gap": 0.0, "base.random_starts": 0.0, "finetune.random
          "base.average_iterations": 0, "finetune.average_iterations": 0, "base_selections": 0,
          "paper_share": 0.2, "select_paper_share": 0.2, "variant_select_collisions": 0.01,
          "fixed_average_iterations": 0, "export_select_episodes": 0, "linear_average_iterations": 0,
-         "walker_weights": "", "export_candidates": 1, "observe_car_motion": False}
+         "walker_weights": "", "export_candidates": 1, "observe_car_motion": False,
+         "finetune.successor": False, "finetune.torso_warmup": 0}
 """Settings added after runs were first saved, with the value that gives the behaviour runs
 had before them: a config.json without one still loads (and ``--resume`` s) as it trained."""
 

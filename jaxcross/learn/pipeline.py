@@ -190,14 +190,35 @@ def head_groups(cfg, ft_cfg, head_specs: list[ModelSpec], base_online):
     standard = _params(specs, cfg)
     params = jax.tree.map(lambda x: x.reshape(groups, heads, *x.shape[1:]),
                           _training_mixture(standard, cfg))
-    start = relabel.heads_from_net(jax.tree.map(jax.numpy.asarray, base_online), heads)
-    start = jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start)
+    base = jax.tree.map(jax.numpy.asarray, base_online)
     group_specs = [ModelSpec(f"group{g}", "shaped", (0, 0, 0), g) for g in range(groups)]
     drive = drive_logits(specs, len(head_specs), cfg.finetune.fixed_share, groups)
+    rows = [_keys(cfg.seed, 2, group_specs), params]
+    if cfg.finetune.successor:
+        successor = successor_features(params, ft_cfg, specs, groups)
+        start = jax.vmap(lambda s: relabel.features_from_net(base, s))(successor)
+        rows += [start, drive, successor]
+    else:
+        start = relabel.heads_from_net(base, heads)
+        rows += [jax.tree.map(lambda x: np.broadcast_to(x, (groups, *x.shape)), start), drive]
     init = lambda *rows: relabel.init_groups(*rows[:2], ft_cfg, *rows[2:])  # noqa: E731
-    models = sharding.build_sharded(init, (_keys(cfg.seed, 2, group_specs), params, start,
-                                          drive), sharding.model_mesh())
+    models = sharding.build_sharded(init, tuple(rows), sharding.model_mesh())
     return models, params, _selection_mixture(standard, cfg)
+
+
+def successor_features(params, ft_cfg, specs: list[ModelSpec], groups: int):
+    """Phase 2's successor features (``relabel.Successor``, stacked per group) for the heads
+    ``specs`` split into ``groups`` with params [G, H]: each group's anchor is its linear head
+    (``BASE_THETA``; the first head in a group without one)."""
+    heads = len(specs) // groups
+    linear = [i for i, s in enumerate(specs) if s.reward == "shaped" and s.theta == BASE_THETA
+              and s.seed == 0]
+    anchors = [next((i % heads for i in linear if i // heads == g), 0) for g in range(groups)]
+    successor, error = relabel.successor_basis(params, ft_cfg, anchors)
+    if error > relabel.FEATURE_TOLERANCE:
+        raise ValueError(f"the heads' rewards are not a linear function of few features (error "
+                         f"{error:.3g} in learning units); train without finetune.successor")
+    return successor
 
 
 def drive_logits(specs: list[ModelSpec], real: int, fixed_share: float,

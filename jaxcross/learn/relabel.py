@@ -20,6 +20,10 @@ policy reaches unvisited and their values unchecked. A variant's
 network is the torso plus its head: exactly a 14→64→64→25 MLP, exported as such with no
 distillation.
 
+With ``finetune.successor`` the heads are not independent: one net learns successor features
+of the linear head's policy, and every head's output layer is its reward's combination of them
+(``Successor``); the buffer then holds the transitions' features instead of their rewards.
+
 Heads are split into ``groups`` (each with its own torso, envs and buffer); the group axis is a
 batch axis of every array, vmapped and sharded over devices like the per-model trainer's model
 axis.
@@ -27,6 +31,7 @@ axis.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -37,7 +42,7 @@ from flax import struct
 
 from jaxcross.core.draws import uniform
 from jaxcross.core.env import AUTO_RESET_DRAWS, reset, step_auto_with_draws
-from jaxcross.core.reward import RewardTerms, step_reward
+from jaxcross.core.reward import HEADING_VALUES, RewardTerms, step_reward
 from jaxcross.core.types import OBS_SIZE, EnvParams, EnvState, Observation
 from jaxcross.learn import dqn
 from jaxcross.learn.sharding import gather
@@ -57,11 +62,12 @@ from jaxcross.learn.trainer import (
 
 class LabelledBuffer(NamedTuple):
     """A ring buffer of one group's transitions, each labelled with every head's reward as the
-    learner sees it (``learning_reward``); leading axis: capacity."""
+    learner sees it (``learning_reward``), or with those rewards' features (``Successor``);
+    leading axis: capacity."""
 
     obs: jax.Array  # float32[N, 14]
     action: jax.Array  # int32[N]
-    rewards: jax.Array  # float32[N, H]
+    rewards: jax.Array  # float32[N, H], or float32[N, F] of features
     next_obs: jax.Array  # float32[N, 14]
     terminated: jax.Array  # bool[N]
     done: jax.Array  # bool[N] terminated or truncated
@@ -79,6 +85,22 @@ class HeadStats:
     loss: jax.Array  # float[]
     q: jax.Array  # float[]
     updates: jax.Array  # float[]
+
+
+@struct.dataclass
+class Successor:
+    """A group's heads as successor features (Barreto et al., 2017): the heads' learning rewards
+    span F features, r = φ·basisₕ for every head h, with φ = r·project; the net predicts ψ(s, a),
+    the expected discounted sum of φ under the anchor head's greedy policy, and head h's
+    Q-values are ψ·basisₕ, that policy's values under head h's reward. Each head drives
+    greedily on them: one step of policy improvement over the anchor for its own reward. The
+    heads share every weight, so the net's errors are the same for all of them, where
+    independent heads each had their own; a head's output layer is Σ_f basisₕ_f ψ_f's, so its
+    network is still exactly a 14→64→64→25 MLP."""
+
+    basis: jax.Array  # float[H, F]
+    project: jax.Array  # float[H, F]: the features of a transition are its rewards @ project
+    anchor: jax.Array  # int32[]: the head whose greedy policy ψ follows
 
 
 @struct.dataclass
@@ -100,11 +122,92 @@ class GroupState:
     key: jax.Array
     iteration: jax.Array
     stats: HeadStats
+    successor: Successor | None = None  # None: independent heads, each Q-learning its reward
 
 
 def head_count(online: dict) -> int:
     """How many heads a multi-head net has."""
     return online["heads"]["bias"].shape[0]
+
+
+def heads_view(online: dict, successor: Successor | None) -> dict:
+    """The multi-head net {"torso", "heads"} of a group's weights: the weights themselves for
+    independent heads; with ``successor``, every head's output layer combined from the feature
+    layers ({"torso", "features": {"kernel" [64, F, 25], "bias" [F, 25]}})."""
+    if successor is None:
+        return online
+    features = online["features"]
+    return {"torso": online["torso"],
+            "heads": {"kernel": jnp.einsum("kfa,hf->kha", features["kernel"], successor.basis),
+                      "bias": successor.basis @ features["bias"]}}
+
+
+def features_from_net(net: dict, successor: Successor) -> dict:
+    """Successor-feature weights whose torso is ``net``'s hidden layers and whose every head
+    starts as ``net``: each feature layer is ``net``'s output layer times c_f, with c the
+    least-squares solution of basis·c = 1 (exact for the zoo's rewards, which share a
+    combination of features)."""
+    start = heads_from_net(net, 1)
+    scale = jnp.linalg.pinv(successor.basis) @ jnp.ones(successor.basis.shape[0])
+    kernel, bias = start["heads"]["kernel"], start["heads"]["bias"]
+    return {"torso": start["torso"],
+            "features": {"kernel": kernel * scale[None, :, None], "bias": bias * scale[:, None]}}
+
+
+FEATURE_TOLERANCE = 1e-5
+"""The largest error, in learning units (a reward × ``reward_scale``), that rebuilding the
+heads' rewards from the successor features may leave: a hundredth of the smallest per-step
+difference between two exponents of a term that a move can make (0.15 × 0.01)."""
+
+
+def reward_samples(key: jax.Array, count: int) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """``count`` random reward inputs (terms float[N, 3], flags bool[N, 3], direction int[N])
+    over every value a step can give them: the speed term's four values, the heading table's,
+    a proximity in (0, 1], each flag and direction at random."""
+    k_s, k_p, k_h, k_f, k_d = jax.random.split(key, 5)
+    speed = jax.random.randint(k_s, (count,), 0, 4) / 3.0
+    position = 1.0 - jax.random.uniform(k_p, (count,))
+    headings = jnp.asarray(HEADING_VALUES, jnp.float32)
+    steering = headings[jax.random.randint(k_h, (count,), 0, headings.shape[0])]
+    flags = jax.random.bernoulli(k_f, 0.3, (count, 3))
+    direction = jax.random.randint(k_d, (count,), 0, 2)
+    return jnp.stack([speed, position, steering], -1), flags, direction
+
+
+def successor_basis(params: EnvParams, cfg: LearnerConfig, anchors, *, samples: int = 8_192,
+                    seed: int = 0) -> tuple[Successor, float]:
+    """Stacked ``Successor`` [G] for groups of heads with params [G, H] (anchor head
+    ``anchors[g]``), and the largest error, in learning units, of rebuilding every head's reward
+    from the features on ``samples`` random reward inputs (``reward_samples``). The features
+    are the principal components of all heads' learning rewards on those inputs, as many as
+    the fewest that rebuild every reward within ``FEATURE_TOLERANCE``: each reward is a sum of
+    powered terms and constants, so the 126 rewards span 12 features in the paper preset and
+    11 in the reference one."""
+    groups, heads = params.exponents.shape[:2]
+    flat = jax.tree.map(lambda x: x.reshape(groups * heads, *x.shape[2:]), params)
+    terms, flags, direction = reward_samples(jax.random.key(seed), samples)
+    wide = expand(flat, 1)
+    rewards = np.asarray(learning_reward(relabel(terms, flags, direction, wide), wide, cfg),
+                         np.float64).T  # [N, G·H]
+    vt = np.linalg.svd(rewards, full_matrices=False)[2]
+    for rank in range(1, len(vt) + 1):
+        error = float(np.max(np.abs(rewards - rewards @ vt[:rank].T @ vt[:rank])))
+        if error <= FEATURE_TOLERANCE:
+            break
+    basis = vt[:rank].T * np.sqrt(heads)  # [G·H, F]: features at the scale of one reward
+    basis = basis.reshape(groups, heads, rank)
+    project = np.stack([np.linalg.pinv(b.T) for b in basis])
+    return Successor(jnp.asarray(basis, jnp.float32), jnp.asarray(project, jnp.float32),
+                     jnp.asarray(anchors, jnp.int32)), error
+
+
+def psi(online: dict, features: jax.Array) -> jax.Array:
+    """Successor features of every action: float[B, F, 25]."""
+    z = torso(online, features)
+    kernel = online["features"]["kernel"]
+    width, count, actions = kernel.shape
+    out = z @ kernel.reshape(width, count * actions)
+    return out.reshape(*z.shape[:-1], count, actions) + online["features"]["bias"]
 
 
 def relabel(terms, flags, direction, params: EnvParams) -> jax.Array:
@@ -171,15 +274,17 @@ def own_heads(online: dict, features: jax.Array, head: jax.Array) -> jax.Array:
 
 
 def init_group(key, params: EnvParams, cfg: LearnerConfig, online: dict,
-               drive_logits: jax.Array) -> GroupState:
+               drive_logits: jax.Array, successor: Successor | None = None) -> GroupState:
     """A group (stacked per-head ``params``, leading axis H) starting from ``online`` weights
-    with an empty buffer; head h drives a share ∝ exp(``drive_logits[h]``) of the episodes."""
+    (a multi-head net, or with ``successor`` successor-feature weights) with an empty buffer;
+    head h drives a share ∝ exp(``drive_logits[h]``) of the episodes."""
     k_env, k_head, k_run = jax.random.split(key, 3)
     n, e = cfg.buffer_size, cfg.envs_per_model
-    heads = head_count(online)
+    heads = head_count(heads_view(online, successor))
+    labels = heads if successor is None else successor.basis.shape[1]
     buffer = LabelledBuffer(
         obs=jnp.zeros((n, OBS_SIZE), jnp.float32), action=jnp.zeros(n, jnp.int32),
-        rewards=jnp.zeros((n, heads), jnp.float32),
+        rewards=jnp.zeros((n, labels), jnp.float32),
         next_obs=jnp.zeros((n, OBS_SIZE), jnp.float32),
         terminated=jnp.zeros(n, bool), done=jnp.zeros(n, bool))
     env_params = jax.tree.map(lambda x: x[0], params)
@@ -192,7 +297,8 @@ def init_group(key, params: EnvParams, cfg: LearnerConfig, online: dict,
         head=jax.random.categorical(k_head, drive_logits, shape=(e,)), drive_logits=drive_logits,
         episode_return=jnp.zeros(e, jnp.float32), hold_action=jnp.zeros(e, jnp.int32),
         hold_left=jnp.zeros(e, jnp.int32), key=k_run, iteration=jnp.zeros((), jnp.int32),
-        stats=HeadStats(*(jnp.zeros(heads, jnp.float32) for _ in range(4)), zero, zero, zero))
+        stats=HeadStats(*(jnp.zeros(heads, jnp.float32) for _ in range(4)), zero, zero, zero),
+        successor=successor)
 
 
 def _loss(online, target, batch, rewards, cfg: LearnerConfig):
@@ -212,6 +318,29 @@ def _loss(online, target, batch, rewards, cfg: LearnerConfig):
         td = td - cfg.action_gap * action_gap(all_heads(target, obs), action, obs)
     td = jax.lax.stop_gradient(td)
     return optax.huber_loss(q_taken, td, delta=1.0).mean(), jnp.mean(q_taken)
+
+
+def _successor_loss(online, target, batch, features, successor: Successor,
+                    cfg: LearnerConfig, torso_learns=True):
+    """Mean Huber loss over batch × features of ψ(s, a) against its n-step target: the
+    features' discounted n-step sums (``features`` float[B, F]) plus ψ of the target net at the
+    anchor head's masked greedy next action (chosen by the online net with Double DQN). The
+    torso gets no gradient while ``torso_learns`` (a traced bool) is false."""
+    obs, action, next_obs, terminated, discount = batch
+    held = jax.lax.stop_gradient(online["torso"])
+    gate = jnp.asarray(torso_learns, jnp.float32)
+    learning = {**online, "torso": jax.tree.map(lambda w, h: h + gate * (w - h),
+                                                online["torso"], held)}
+    taken = jnp.take_along_axis(psi(learning, obs), action[:, None, None], axis=-1)[..., 0]
+    anchor = successor.basis[successor.anchor]
+    next_target = psi(target, next_obs)
+    chooser = psi(online, next_obs) if cfg.double_dqn else next_target
+    best = dqn.masked_argmax(jnp.einsum("bfa,f->ba", chooser, anchor),
+                             dqn.next_action_mask(next_obs))
+    value = jnp.take_along_axis(next_target, best[:, None, None], axis=-1)[..., 0]
+    td = features + discount[:, None] * jnp.where(terminated[:, None], 0.0, value)
+    td = jax.lax.stop_gradient(td)
+    return optax.huber_loss(taken, td, delta=1.0).mean(), jnp.mean(taken @ anchor)
 
 
 def action_gap(q: jax.Array, action: jax.Array, features: jax.Array) -> jax.Array:
@@ -236,11 +365,11 @@ def _sample(key, buffer: LabelledBuffer, iteration, cfg: LearnerConfig):
 
 def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupState:
     e, n = cfg.envs_per_model, cfg.buffer_size
-    heads = head_count(g.online)
+    heads = params.exponents.shape[0]
     key, k_act, k_env, k_sample, k_head = jax.random.split(g.key, 5)
     env_params = jax.tree.map(lambda x: x[0], params)  # the dynamics do not depend on θ
 
-    q = own_heads(g.online, g.obs.features, g.head)
+    q = own_heads(heads_view(g.online, g.successor), g.obs.features, g.head)
     action, hold_action, hold_left = dqn.explore_with_holds(
         k_act, q, g.obs.action_mask, g.hold_action, g.hold_left, epsilon_at(cfg, g.iteration),
         softmax=cfg.softmax_exploration, max_hold=cfg.max_hold)
@@ -257,9 +386,12 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
     done = terminated | truncated
     wide = expand(params, 1)
     every = relabel(terms.astype(jnp.float32), flags, direction, wide)  # [H, E]
+    labels = learning_reward(every, wide, cfg).T.astype(jnp.float32)  # [E, H]
+    if g.successor is not None:
+        labels = labels @ g.successor.project  # [E, F]
     buffer = LabelledBuffer(
         obs=write(g.buffer.obs, g.obs.features), action=write(g.buffer.action, action),
-        rewards=write(g.buffer.rewards, learning_reward(every, wide, cfg).T.astype(jnp.float32)),
+        rewards=write(g.buffer.rewards, labels),
         next_obs=write(g.buffer.next_obs, info["final_obs"].features),
         terminated=write(g.buffer.terminated, terminated), done=write(g.buffer.done, done))
 
@@ -275,7 +407,10 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
     start = Learning(g.online, g.target, g.opt_state, s.updates, s.loss, s.q)
     done_learning = learn(
         k_sample, start, lambda k: _sample(k, buffer, g.iteration, cfg),
-        lambda online, target, batch, rewards: _loss(online, target, batch, rewards, cfg),
+        loss=(partial(_loss, cfg=cfg) if g.successor is None
+              else partial(_successor_loss, successor=g.successor, cfg=cfg,
+                           torso_learns=(g.iteration + 1) * e >= cfg.learning_starts
+                           + cfg.torso_warmup * e)),
         iteration=g.iteration, learning=(g.iteration + 1) * e >= cfg.learning_starts, cfg=cfg)
     new_head = jnp.where(done, jax.random.categorical(k_head, g.drive_logits, shape=(e,)), g.head)
     return g.replace(
@@ -305,11 +440,11 @@ def make_chunk(cfg: LearnerConfig, mesh):
 
 
 def init_groups(keys, params: EnvParams, cfg: LearnerConfig, online: dict,
-                drive_logits: jax.Array) -> GroupState:
+                drive_logits: jax.Array, successor: Successor | None = None) -> GroupState:
     """Stacked groups: ``keys`` [G], ``params`` [G, H], ``online`` stacked [G],
-    ``drive_logits`` [G, H]."""
-    groups = jax.vmap(lambda k, p, w, d: init_group(k, p, cfg, w, d))(keys, params, online,
-                                                                     drive_logits)
+    ``drive_logits`` [G, H], ``successor`` (if any) stacked [G]."""
+    groups = jax.vmap(lambda k, p, w, d, s: init_group(k, p, cfg, w, d, s))(
+        keys, params, online, drive_logits, successor)
     return jax.tree.map(lambda x: jnp.array(x, copy=True), groups)
 
 
@@ -331,7 +466,7 @@ def take_stats(groups: GroupState) -> tuple[GroupState, dict[str, np.ndarray]]:
 
 def group_nets(groups: GroupState) -> dict:
     """Every head's MLP in flax layout, flattened group-major to one leading axis."""
-    nets = jax.vmap(head_nets)(groups.average)
+    nets = jax.vmap(lambda w, s: head_nets(heads_view(w, s)))(groups.average, groups.successor)
     return jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), nets)
 
 
