@@ -10,11 +10,12 @@ matmul of the network's shapes (``[models, batch, width] @ [models, width, width
 in the same run; peak RSS; the phases' estimated training time (without selections and
 evaluation).
 
-    python benchmarks/train_throughput.py [--chunks 4] [--seeds-per-variant 1]
+    python benchmarks/train_throughput.py [--chunks 4] [--seeds-per-variant 1] [--successor]
 
 ``--seeds-per-variant N`` trains 125·N variant heads in phase 2 (more heads per group on the
 same devices): the slope of phase 2's chunk time in heads per group, which the multi-host
-scaling table in the README extrapolates from.
+scaling table in the README extrapolates from. ``--successor`` times phase 2 as
+``--finetune-successor true`` trains it (a successor-feature net per group).
 """
 
 from __future__ import annotations
@@ -151,8 +152,12 @@ def main() -> None:
     parser.add_argument("--chunks", type=int, default=4, help="timed chunks per phase")
     parser.add_argument("--seeds-per-variant", type=int, default=1,
                         help="phase 2's variant heads are 125 times this")
+    parser.add_argument("--successor", action="store_true",
+                        help="phase 2 as --finetune-successor true trains it")
     args = parser.parse_args()
     cfg = TrainConfig(seeds_per_variant=args.seeds_per_variant)
+    if args.successor:
+        cfg = cfg.replaced({"finetune.successor": True})
     out = {"devices": len(jax.devices()), "platform": jax.devices()[0].platform}
     out["base"] = base_throughput(cfg, args.chunks)
     out["finetune"] = finetune_throughput(cfg, args.chunks)

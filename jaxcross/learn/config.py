@@ -158,14 +158,15 @@ class FinetuneConfig(PhaseConfig):
     0.05)."""
     successor: bool = False
     """Phase 2 learns successor features (``relabel.Successor``) instead of independent heads:
-    one net predicts the discounted sums of the 12 features every head's reward is a linear
-    function of, under the linear head's greedy policy, and each variant drives greedily on
-    its own reward's combination of them (one step of policy improvement over that policy).
-    The variants share every weight, so what the net gets wrong it gets wrong for all of them
-    alike, where independent heads each had errors of their own. Phase 2 takes about half the
-    time, but the variants specialised less on the default run (cross-evaluation through the
-    shield: own-best 10.4% against 15.2%, pairwise 55.7% against 61.0%; docs/measurements.md,
-    stop 38), so it is not the default."""
+    each group's net predicts the discounted sums of the 12 features every head's reward is a
+    linear function of, under its anchor head's greedy policy (the linear head's, in the group
+    that has it), and each variant drives greedily on its own reward's combination of them (one
+    step of policy improvement over that policy). A group's variants share every weight, so
+    what the net gets wrong it gets wrong for all of them alike, where independent heads each
+    had errors of their own. Phase 2's iterations run 3.3 times as fast, but the variants
+    specialised less on the default run (cross-evaluation through the shield: own-best 10.4%
+    against 15.2%, pairwise 55.7% against 61.0%, and 54.8% between variants of one net;
+    docs/measurements.md, stop 38), so it is not the default."""
     torso_warmup: int = 0
     """Iterations after the warm-up in which phase 2's successor features learn with the torso
     held as phase 1 left it (``successor`` only): the feature layers first fit the base's

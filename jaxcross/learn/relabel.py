@@ -20,9 +20,10 @@ policy reaches unvisited and their values unchecked. A variant's
 network is the torso plus its head: exactly a 14→64→64→25 MLP, exported as such with no
 distillation.
 
-With ``finetune.successor`` the heads are not independent: one net learns successor features
-of the linear head's policy, and every head's output layer is its reward's combination of them
-(``Successor``); the buffer then holds the transitions' features instead of their rewards.
+With ``finetune.successor`` the heads are not independent: each group's net learns successor
+features of one anchor head's policy, and every head's output layer is its reward's combination
+of them (``Successor``); the buffer then holds the transitions' features instead of their
+rewards.
 
 Heads are split into ``groups`` (each with its own torso, envs and buffer); the group axis is a
 batch axis of every array, vmapped and sharded over devices like the per-model trainer's model
