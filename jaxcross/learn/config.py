@@ -300,9 +300,15 @@ class TrainConfig:
     3: copies of the base that no rating could tell apart (at 2%, on the same training: 20).
     Safety on the mixture is unchanged (all 125 within the 2% bar); against the paper's walker
     alone, 81 variants meet it instead of 108 (docs/measurements.md, stop 26)."""
-    selections: int = 6
+    selections: int = 20
     """Best-weights selections per phase (phase 1: unless ``base_selections``), evenly spaced,
-    the last at the end."""
+    the last at the end. Each of phase 2's variants keeps the snapshot that drives best under
+    its own reward, so more snapshots narrow the spread in quality that every reward values
+    alike. At two phase-2 seeds, 20 instead of 6 cut that spread's sd in the
+    cross-evaluation through the shield from 3.07 to 2.12 and from 3.72 to 2.76 return
+    points. The variants' median rank under their own rewards went from 49 to 43 and 50 to
+    41, and the pairwise win rate from 61.0% to 63.6% and 57.6% to 59.2%, for about 60 s
+    more (docs/measurements.md, stop 38)."""
     base_selections: int = 30
     """Best-weights selections of phase 1 (0 = ``selections``). Phase 1 has two models
     (three nets, with the base's slower average), so a selection costs a few seconds there
