@@ -204,11 +204,7 @@ def successor_basis(params: EnvParams, cfg: LearnerConfig, anchors, *, samples: 
 
 def psi(online: dict, features: jax.Array) -> jax.Array:
     """Successor features of every action: float[B, F, 25]."""
-    z = torso(online, features)
-    kernel = online["features"]["kernel"]
-    width, count, actions = kernel.shape
-    out = z @ kernel.reshape(width, count * actions)
-    return out.reshape(*z.shape[:-1], count, actions) + online["features"]["bias"]
+    return _stacked_outputs(online, features, "features")
 
 
 def relabel(terms, flags, direction, params: EnvParams) -> jax.Array:
@@ -260,11 +256,17 @@ def torso(online: dict, features: jax.Array) -> jax.Array:
 
 def all_heads(online: dict, features: jax.Array) -> jax.Array:
     """Q-values of every head: float[B, H, 25]."""
+    return _stacked_outputs(online, features, "heads")
+
+
+def _stacked_outputs(online: dict, features: jax.Array, layer: str) -> jax.Array:
+    """The torso's hidden features through a stack of output layers (``online[layer]``: kernel
+    [64, K, 25], bias [K, 25]) in one matmul: float[B, K, 25]."""
     z = torso(online, features)
-    kernel = online["heads"]["kernel"]
-    width, heads, actions = kernel.shape
-    q = z @ kernel.reshape(width, heads * actions)
-    return q.reshape(*z.shape[:-1], heads, actions) + online["heads"]["bias"]
+    kernel = online[layer]["kernel"]
+    width, count, actions = kernel.shape
+    out = z @ kernel.reshape(width, count * actions)
+    return out.reshape(*z.shape[:-1], count, actions) + online[layer]["bias"]
 
 
 def own_heads(online: dict, features: jax.Array, head: jax.Array) -> jax.Array:
