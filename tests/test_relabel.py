@@ -347,3 +347,17 @@ def test_a_successor_run_starts_every_head_of_every_group_as_the_base():
             np.testing.assert_allclose(np.asarray(nets["params"][layer][name]),
                                        np.broadcast_to(value, (6, *value.shape)),
                                        rtol=1e-4, atol=1e-5)
+
+
+def test_successor_envs_act_on_their_own_heads_q_values():
+    _, params = _zoo_heads("paper")
+    successor, _ = relabel.successor_basis(params, trainer.LearnerConfig(), [62])
+    successor = jax.tree.map(lambda x: x[0], successor)
+    online = relabel.features_from_net(dqn.init_network(jax.random.key(0), (64, 64)), successor)
+    online = jax.tree.map(lambda x: x + 0.05 * jax.random.normal(jax.random.key(1), x.shape),
+                          online)
+    features = jax.random.uniform(jax.random.key(2), (6, 14)) * 400
+    head = jnp.array([0, 62, 125, 7, 62, 100])
+    want = relabel.all_heads(relabel.heads_view(online, successor), features)[jnp.arange(6), head]
+    np.testing.assert_allclose(np.asarray(relabel.driving_q(online, successor, features, head)),
+                               np.asarray(want), rtol=1e-4, atol=1e-4)

@@ -100,7 +100,8 @@ class Successor:
     network is still exactly a 14→64→64→25 MLP."""
 
     basis: jax.Array  # float[H, F]
-    project: jax.Array  # float[H, F]: the features of a transition are its rewards @ project
+    project: jax.Array  # float[H, F]: pinv(basis.T), kept so no step recomputes it; the
+    #                      features of a transition are its rewards @ project
     anchor: jax.Array  # int32[]: the head whose greedy policy ψ follows
 
 
@@ -276,6 +277,16 @@ def own_heads(online: dict, features: jax.Array, head: jax.Array) -> jax.Array:
     return jnp.einsum("bk,kba->ba", z, kernel) + bias
 
 
+def driving_q(online: dict, successor: Successor | None, features: jax.Array,
+              head: jax.Array) -> jax.Array:
+    """Q-values of each row's own head, what the envs act on: float[B, 25]. With
+    ``successor``, each row's ψ combined by its head's basis row, without building every
+    head's output layer (``heads_view``) on every step."""
+    if successor is None:
+        return own_heads(online, features, head)
+    return jnp.einsum("bfa,bf->ba", psi(online, features), successor.basis[head])
+
+
 def init_group(key, params: EnvParams, cfg: LearnerConfig, online: dict,
                drive_logits: jax.Array, successor: Successor | None = None) -> GroupState:
     """A group (stacked per-head ``params``, leading axis H) starting from ``online`` weights
@@ -283,7 +294,7 @@ def init_group(key, params: EnvParams, cfg: LearnerConfig, online: dict,
     head h drives a share ∝ exp(``drive_logits[h]``) of the episodes."""
     k_env, k_head, k_run = jax.random.split(key, 3)
     n, e = cfg.buffer_size, cfg.envs_per_model
-    heads = head_count(heads_view(online, successor))
+    heads = params.exponents.shape[0]
     labels = heads if successor is None else successor.basis.shape[1]
     buffer = LabelledBuffer(
         obs=jnp.zeros((n, OBS_SIZE), jnp.float32), action=jnp.zeros(n, jnp.int32),
@@ -372,7 +383,7 @@ def _iteration(g: GroupState, params: EnvParams, cfg: LearnerConfig) -> GroupSta
     key, k_act, k_env, k_sample, k_head = jax.random.split(g.key, 5)
     env_params = jax.tree.map(lambda x: x[0], params)  # the dynamics do not depend on θ
 
-    q = own_heads(heads_view(g.online, g.successor), g.obs.features, g.head)
+    q = driving_q(g.online, g.successor, g.obs.features, g.head)
     action, hold_action, hold_left = dqn.explore_with_holds(
         k_act, q, g.obs.action_mask, g.hold_action, g.hold_left, epsilon_at(cfg, g.iteration),
         softmax=cfg.softmax_exploration, max_hold=cfg.max_hold)
@@ -477,4 +488,5 @@ LEARNER = Learner(make_chunk, take_stats, group_nets)
 
 __all__ = ["LEARNER", "GroupState", "LabelledBuffer", "head_count", "relabel", "heads_from_net",
            "head_nets", "all_heads", "own_heads", "action_gap", "init_groups", "make_chunk",
-           "take_stats", "group_nets"]
+           "take_stats", "group_nets", "Successor", "FEATURE_TOLERANCE", "reward_samples",
+           "successor_basis", "features_from_net", "heads_view", "psi", "driving_q"]
