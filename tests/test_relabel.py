@@ -4,6 +4,8 @@ variants that differ in weights and in how they drive."""
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -239,10 +241,23 @@ def test_successor_features_rebuild_every_heads_reward_on_real_transitions(prese
                                atol=10 * relabel.FEATURE_TOLERANCE)
 
 
-def test_successor_heads_are_plain_mlps_and_every_head_starts_as_the_base():
+@functools.cache
+def _paper_successor() -> relabel.Successor:
+    """The paper preset's 126 heads as one successor-feature group, anchored on the linear
+    head (index 62)."""
     _, params = _zoo_heads("paper")
     successor, _ = relabel.successor_basis(params, trainer.LearnerConfig(), [62])
-    successor = jax.tree.map(lambda x: x[0], successor)
+    return jax.tree.map(lambda x: x[0], successor)
+
+
+def _jittered(tree: dict, seed: int) -> dict:
+    """``tree`` with every weight moved by 0.05 × a standard normal draw."""
+    return jax.tree.map(lambda x: x + 0.05 * jax.random.normal(jax.random.key(seed), x.shape),
+                        tree)
+
+
+def test_successor_heads_are_plain_mlps_and_every_head_starts_as_the_base():
+    successor = _paper_successor()
     base = dqn.init_network(jax.random.key(0), (64, 64))
     online = relabel.features_from_net(base, successor)
     features = jax.random.uniform(jax.random.key(2), (5, 14)) * 400
@@ -265,14 +280,10 @@ def test_successor_heads_are_plain_mlps_and_every_head_starts_as_the_base():
 def test_successor_targets_follow_the_anchors_greedy_next_action():
     """The loss is zero exactly when ψ(s, a) is the n-step features plus the target net's ψ at
     the next action the anchor head's Q-values pick among the valid ones."""
-    _, params = _zoo_heads("paper")
-    successor, _ = relabel.successor_basis(params, trainer.LearnerConfig(), [62])
-    successor = jax.tree.map(lambda x: x[0], successor)
+    successor = _paper_successor()
     online = relabel.features_from_net(dqn.init_network(jax.random.key(0), (16, 16)), successor)
-    online = jax.tree.map(lambda x: x + 0.05 * jax.random.normal(jax.random.key(5), x.shape),
-                          online)
-    target = jax.tree.map(lambda x: x + 0.05 * jax.random.normal(jax.random.key(1), x.shape),
-                          online)
+    online = _jittered(online, 5)
+    target = _jittered(online, 1)
     b = 6
     obs = jax.random.uniform(jax.random.key(2), (b, 14)) * 400
     next_obs = jax.random.uniform(jax.random.key(3), (b, 14)) * 400
@@ -350,12 +361,9 @@ def test_a_successor_run_starts_every_head_of_every_group_as_the_base():
 
 
 def test_successor_envs_act_on_their_own_heads_q_values():
-    _, params = _zoo_heads("paper")
-    successor, _ = relabel.successor_basis(params, trainer.LearnerConfig(), [62])
-    successor = jax.tree.map(lambda x: x[0], successor)
+    successor = _paper_successor()
     online = relabel.features_from_net(dqn.init_network(jax.random.key(0), (64, 64)), successor)
-    online = jax.tree.map(lambda x: x + 0.05 * jax.random.normal(jax.random.key(1), x.shape),
-                          online)
+    online = _jittered(online, 1)
     features = jax.random.uniform(jax.random.key(2), (6, 14)) * 400
     head = jnp.array([0, 62, 125, 7, 62, 100])
     want = relabel.all_heads(relabel.heads_view(online, successor), features)[jnp.arange(6), head]
