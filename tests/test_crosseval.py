@@ -177,6 +177,27 @@ def test_reward_agreement_on_hand_made_means():
     assert math.isnan(ce.reward_agreement(quality))
 
 
+def test_skill_and_lean_recover_a_hand_made_split():
+    """Means built as grand + skill + reward + lean on the diagonal (a rest that sums to 0 over
+    every row and column) give back exactly those parts; policies that differ in skill only
+    lean 0; a non-square matrix is refused by name."""
+    skill = np.array([-2.0, 0.5, 1.5])
+    reward = np.array([3.0, -1.0, -2.0])
+    lean = 0.6 * (np.eye(3) - 1 / 3)  # each policy 0.4 better under its own reward than elsewhere
+    mean = 10.0 + skill[:, None] + reward[None, :] + lean
+    split = ce.skill_and_lean(mean)
+    assert split["skill"] == pytest.approx(skill)
+    assert split["lean"] == pytest.approx(np.full(3, 0.4))
+    assert split["own_lean"] == pytest.approx(0.4)
+    assert split["skill_sd"] == pytest.approx(skill.std())
+    assert split["rest_sd"] == pytest.approx(lean.std())
+    skill_only = ce.skill_and_lean(mean - lean)
+    assert skill_only["own_lean"] == pytest.approx(0.0, abs=1e-12)
+    assert skill_only["rest_sd"] == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError, match="square"):
+        ce.skill_and_lean(mean[:, :2])
+
+
 def test_identical_copies_tie(shared_data, tmp_path):
     """A zoo of two identical copies of one model (under two θ names): every comparison is a
     tie, so the pairwise win rate is 50% and each copy is best under its own reward."""
@@ -194,6 +215,7 @@ def test_identical_copies_tie(shared_data, tmp_path):
     assert data["own_best_share"] == 1.0 and data["pairwise_win_rate"] == 0.5
     assert data["collision_free"] == {"own_best_share": 1.0, "pairwise_win_rate": 0.5}
     assert data["median_own_rank"] == 1.0 and data["reward_agreement"] == "nan"  # no order at all
+    assert data["skill_sd"] == data["own_lean"] == data["rest_sd"] == 0.0  # copies: no skill, no lean
     assert data["episodes"] == 6 and data["seed"] == 2 and data["preset"] == "paper"
     m = np.asarray(data["mean_return"])
     assert m.shape == (2, 2) and m[0, 0] == m[1, 0] and m[0, 1] == m[1, 1]

@@ -16,6 +16,12 @@ Statistics (``cross_statistics``), for the shaped policies πᵢ and their rewar
 * own-best share: the share of variants whose πᵢ no πⱼ beats under Rᵢ;
 * pairwise win rate: win 1, tie 0.5, loss 0, averaged over all ordered pairs i ≠ j;
 * both again on collision-free episodes only (those where neither policy of the pair collided);
+* skill and lean (``skill_and_lean``): the mean-return matrix [policy, reward] split into what
+  every reward values alike in a policy (its main effect, the policy's skill), what each reward
+  adds to every policy (the reward's main effect) and the rest; a policy's lean is that rest
+  under its own reward, how much better it does there than its skill and the reward predict.
+  Specialised variants lean far more than their skills spread; variants that differ in skill
+  only have a lean near 0 and a spread that decides the own-best test;
 * a −∞ return (a reference-preset collision) loses to any finite one: for the statistics it
   counts as ``collision_value`` of its reward, the lowest finite return under that reward minus
   the spread of the finite returns, minus 1; collisions are counted separately per policy.
@@ -221,6 +227,22 @@ def reward_agreement(mean: np.ndarray) -> float:
     return float(corr[~np.eye(len(corr), dtype=bool)].mean())
 
 
+def skill_and_lean(mean: np.ndarray) -> dict:
+    """The two-way additive split of ``mean`` [policy, reward] (square: policy i's own reward is
+    column i): mean[j, i] = grand + skill[j] + reward[i] + rest[j, i]. Returns the spread of
+    the skills (their standard deviation), the mean lean (rest[i, i]), the rest's standard
+    deviation and per policy the lean, all in return points."""
+    mean = np.asarray(mean, float)
+    if mean.ndim != 2 or mean.shape[0] != mean.shape[1]:
+        raise ValueError(f"need a square [policy, reward] matrix, got shape {mean.shape}")
+    grand = mean.mean()
+    skill = mean.mean(axis=1) - grand
+    rest = mean - grand - skill[:, None] - (mean.mean(axis=0) - grand)[None, :]
+    lean = np.diag(rest)
+    return {"skill_sd": float(skill.std()), "own_lean": float(lean.mean()),
+            "rest_sd": float(rest.std()), "lean": lean, "skill": skill}
+
+
 def cross_evaluate_layers(layers, shift, scale, params: EnvParams, names: Sequence[str],
                           thetas: Sequence, preset: str, *, episodes: int = 200, seed: int = 0,
                           horizon: int = HORIZON, models_per_batch: int = 16,
@@ -239,6 +261,7 @@ def cross_evaluate_layers(layers, shift, scale, params: EnvParams, names: Sequen
     policy_names = [names[k] for k in shaped]
     mean = stats["mean_return"]
     rank = _own_rank(mean)
+    split = skill_and_lean(mean)
     result = {
         "episodes": int(cross.returns.shape[2]),
         "z": z,
@@ -251,10 +274,15 @@ def cross_evaluate_layers(layers, shift, scale, params: EnvParams, names: Sequen
         "best_policies": best_policies(mean, policy_names),
         "reward_agreement": reward_agreement(mean),
         "median_own_rank": float(np.median(rank)),
+        "skill_sd": split["skill_sd"],
+        "own_lean": split["own_lean"],
+        "rest_sd": split["rest_sd"],
         "own": {n: {"own_best": bool(stats["own_best"][k]),
                     "own_best_collision_free": bool(stats["own_best_collision_free"][k]),
                     "beaten_by": int((stats["outcome"][k] < 0).sum()),
                     "own_rank": int(rank[k]),
+                    "skill": float(split["skill"][k]),
+                    "lean": float(split["lean"][k]),
                     "collision_rate": float(stats["collision_rate"][k]),
                     "goal_rate": float(cross.goal[shaped[k]].mean())}
                 for k, n in enumerate(policy_names)},
@@ -301,4 +329,7 @@ def summary_lines(result: dict) -> list[str]:
         f"rewards' agreement on the policies' order (mean Spearman ρ): "
         f"{result['reward_agreement']:.2f}; each policy's median rank under its own reward: "
         f"{result['median_own_rank']:g} of {n} (chance: {(n + 1) / 2:g})",
+        f"skill and lean (return points): the policies' skills spread by sd "
+        f"{result['skill_sd']:.2f}; a policy's lean towards its own reward is "
+        f"{result['own_lean']:+.2f} on average (the rest's sd {result['rest_sd']:.2f})",
     ]
