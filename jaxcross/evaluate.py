@@ -4,6 +4,7 @@ is ``jaxcross.learn.evaluate``; ``jaxcross-evaluate`` is the same through ``jaxc
     python -m jaxcross.evaluate ZOO --preset paper --episodes 1000 --json OUT.json
     python -m jaxcross.evaluate ZOO --pedestrians suite,darts --json OUT.json --plot OUT.png
     python -m jaxcross.evaluate ZOO --cross --episodes 200 --json OUT.json --plot OUT.png
+    python -m jaxcross.evaluate ZOO --cross --replicate ZOO_AT_ANOTHER_SEED
     python -m jaxcross.evaluate ZOO --pedestrians suite --shield
 
 ``--shield`` drives every model through the safety shield (``jaxcross.core.shield``): its
@@ -63,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
                              f"({', '.join(SUITE)}), a name, or a comma list, e.g. suite,darts")
     parser.add_argument("--cross", action="store_true",
                         help="cross-evaluation: every policy under every variant's reward")
+    parser.add_argument("--replicate", default=None, metavar="ZOO",
+                        help="with --cross: a zoo of the same variants trained again (another "
+                             "seed), compared with this one on the same episodes")
     parser.add_argument("--plot", type=Path, help="figure of --pedestrians or --cross (PNG)")
     parser.add_argument("--shield", action="store_true",
                         help="drive through the safety shield: no move the pedestrian could "
@@ -82,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--cross and --pedestrians are separate evaluations; choose one")
     if args.pedestrians and args.pedestrian:
         parser.error("--pedestrian is for a plain or --cross evaluation; use --pedestrians")
+    if args.replicate and not args.cross:
+        parser.error("--replicate needs --cross")
     if args.plot and not (args.cross or args.pedestrians):
         parser.error("--plot needs --pedestrians or --cross")
     pedestrians = None
@@ -98,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     try:
         zoo = load(args.zoo)
+        replicate = load(args.replicate) if args.replicate else None
     except ZooError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -115,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             result = crosseval.cross_evaluate_zoo(zoo, args.preset, episodes=episodes,
                                                   seed=args.seed, pedestrian=args.pedestrian,
-                                                  shield=args.shield)
+                                                  shield=args.shield, replicate=replicate)
         except ValueError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2

@@ -198,6 +198,31 @@ def test_skill_and_lean_recover_a_hand_made_split():
         ce.skill_and_lean(mean[:, :2])
 
 
+def test_replicate_comparison_on_hand_made_returns():
+    """Policy 0 equals its replicate, policy 1 is one point better than its replicate under its
+    own reward on every episode (with noise), policy 2 one point worse: one tie, one win, one
+    loss. Against the replicate's other policies each wins where its own reward says so; a
+    replicate of another shape is refused."""
+    rng = np.random.default_rng(0)
+    n = 50
+    base = rng.normal(0.0, 1.0, (3, 3, n))
+    replicate = base.copy()
+    replicate[1, 1] -= 1.0 + rng.normal(0.0, 0.1, n)
+    replicate[2, 2] += 1.0 + rng.normal(0.0, 0.1, n)
+    out = ce.replicate_comparison(base, replicate)
+    assert out["outcome"].tolist() == [0, 1, -1]
+    assert out["differs"] == pytest.approx(2 / 3)
+    assert out["win"] == pytest.approx(1 / 3) and out["loss"] == pytest.approx(1 / 3)
+    assert out["pairwise_same_variant"] == pytest.approx(0.5)
+    expected = np.mean([(ce.paired_outcomes(base[i, i], replicate[j, i]) + 1) / 2
+                        for i in range(3) for j in range(3) if i != j])
+    assert out["pairwise_other_variants"] == pytest.approx(expected)
+    same = ce.replicate_comparison(base, base)
+    assert same["differs"] == 0.0 and same["pairwise_same_variant"] == 0.5
+    with pytest.raises(ValueError, match="one shape"):
+        ce.replicate_comparison(base, base[:, :, :10])
+
+
 def test_identical_copies_tie(shared_data, tmp_path):
     """A zoo of two identical copies of one model (under two θ names): every comparison is a
     tie, so the pairwise win rate is 50% and each copy is best under its own reward."""
@@ -205,7 +230,8 @@ def test_identical_copies_tie(shared_data, tmp_path):
                    rename=["1.0_1.0_1.0", "3.0_0.33_1.0"])
     out, fig = tmp_path / "cross.json", tmp_path / "cross.png"
     r = subprocess.run([sys.executable, "-m", "jaxcross.evaluate", str(run), "--cross",
-                        "--episodes", "3", "--seed", "2", "--json", str(out), "--plot", str(fig)],
+                        "--episodes", "3", "--seed", "2", "--json", str(out), "--plot", str(fig),
+                        "--replicate", str(run)],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines()[0].startswith(f"zoo {run}")
@@ -216,6 +242,8 @@ def test_identical_copies_tie(shared_data, tmp_path):
     assert data["collision_free"] == {"own_best_share": 1.0, "pairwise_win_rate": 0.5}
     assert data["median_own_rank"] == 1.0 and data["reward_agreement"] == "nan"  # no order at all
     assert data["skill_sd"] == data["own_lean"] == data["rest_sd"] == 0.0  # copies: no skill, no lean
+    assert data["replicate"] == {"differs": 0.0, "win": 0.0, "loss": 0.0,  # itself, replicated
+                                 "pairwise_same_variant": 0.5, "pairwise_other_variants": 0.5}
     assert data["episodes"] == 6 and data["seed"] == 2 and data["preset"] == "paper"
     m = np.asarray(data["mean_return"])
     assert m.shape == (2, 2) and m[0, 0] == m[1, 0] and m[0, 1] == m[1, 1]
@@ -256,3 +284,18 @@ def test_cross_heat_map(tmp_path):
     norm = plots.column_normalised(mean)
     assert norm.max(axis=0).tolist() == [1.0] * n and (norm >= 0).all()
     assert np.median(norm[np.arange(n) != 7]) > 0.1
+
+
+def test_a_replicate_of_other_variants_or_without_cross_is_refused(shared_data, tmp_path):
+    run = tiny_zoo(shared_data, tmp_path / "zoo", ["1.0_1.0_1.0", "3.0_3.0_3.0"])
+    other = tiny_zoo(shared_data, tmp_path / "other", ["1.0_1.0_1.0", "0.33_0.33_0.33"])
+
+    def evaluate(*flags):
+        return subprocess.run([sys.executable, "-m", "jaxcross.evaluate", str(run), *flags],
+                              cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+    r = evaluate("--cross", "--episodes", "1", "--replicate", str(other))
+    assert r.returncode == 2 and "the replicate must hold the same shaped variants" in r.stderr
+    assert "Traceback" not in r.stderr
+    r = evaluate("--replicate", str(run))
+    assert r.returncode == 2 and "--replicate needs --cross" in r.stderr

@@ -22,6 +22,12 @@ Statistics (``cross_statistics``), for the shaped policies πᵢ and their rewar
   under its own reward, how much better it does there than its skill and the reward predict.
   Specialised variants lean far more than their skills spread; variants that differ in skill
   only have a lean near 0 and a spread that decides the own-best test;
+* against a replicate (``replicate_comparison``: the same variants trained again, at another
+  seed, played on the same episodes): under its own reward, how often a variant differs
+  beyond two standard errors from its own replicate, and its pairwise win rate against the
+  replicate's other variants beside that against its own. Training noise alone makes a
+  variant differ from its replicate; a variant that learned its reward beats the other
+  rewards' policies more often than it beats its own retrained;
 * a −∞ return (a reference-preset collision) loses to any finite one: for the statistics it
   counts as ``collision_value`` of its reward, the lowest finite return under that reward minus
   the spread of the finite returns, minus 1; collisions are counted separately per policy.
@@ -198,6 +204,28 @@ def cross_statistics(returns, collided, z: float = Z_SIGNIFICANT) -> dict:
             "collision_value": values, "collision_rate": collided.mean(axis=1)}
 
 
+def replicate_comparison(returns, replicate, z: float = Z_SIGNIFICANT) -> dict:
+    """Each variant's policy against a replicate's, under its own reward, paired by episode.
+    ``returns[j, i, e]``: policy j of the zoo under reward i; ``replicate[j, i, e]``: the
+    replicate's policy j (the same variant trained again) on the same episodes. −∞ returns
+    count as the finite stand-in of both zoos together (``collision_values``)."""
+    returns, replicate = np.asarray(returns, float), np.asarray(replicate, float)
+    p = returns.shape[0]
+    if returns.shape != replicate.shape or returns.shape[1] != p:
+        raise ValueError(f"need two [P, P, n] return arrays of one shape; got {returns.shape} "
+                         f"and {replicate.shape}")
+    both = _finite(np.concatenate([returns, replicate]),
+                   collision_values(np.concatenate([returns, replicate])))
+    own, other = both[:p], both[p:]
+    same = np.array([paired_outcomes(own[i, i], other[i, i], z=z) for i in range(p)])
+    off = ~np.eye(p, dtype=bool)
+    versus = np.stack([paired_outcomes(own[i, i][None, :], other[:, i], z=z) for i in range(p)])
+    score = lambda o: float(((o + 1) / 2.0).mean()) if o.size else float("nan")  # noqa: E731
+    return {"outcome": same, "differs": float(np.mean(same != 0)), "win": float(np.mean(same > 0)),
+            "loss": float(np.mean(same < 0)), "pairwise_same_variant": score(same),
+            "pairwise_other_variants": score(versus[off])}
+
+
 def best_policies(mean: np.ndarray, names: Sequence[str], top: int = TOP_POLICIES) -> list[dict]:
     """The policies with the highest mean return under the most rewards (columns of ``mean``
     [policy, reward]; exact ties all count): [{"policy", "rewards"}], most first."""
@@ -246,10 +274,13 @@ def skill_and_lean(mean: np.ndarray) -> dict:
 def cross_evaluate_layers(layers, shift, scale, params: EnvParams, names: Sequence[str],
                           thetas: Sequence, preset: str, *, episodes: int = 200, seed: int = 0,
                           horizon: int = HORIZON, models_per_batch: int = 16,
-                          z: float = Z_SIGNIFICANT, shield: bool = False) -> dict:
+                          z: float = Z_SIGNIFICANT, shield: bool = False,
+                          replicate: np.ndarray | None = None) -> dict:
     """The cross-evaluation of stacked models: ``thetas[k]`` is model k's θ, None for the
     fixed-reward model (a row for information only); ``shield``: driven through the safety
-    shield. Returns the JSON-ready result."""
+    shield; ``replicate``: a replicate's shaped returns under the same rewards on the same
+    episodes ([P, P, n], ``shaped_returns``), compared under "replicate". Returns the
+    JSON-ready result."""
     shaped = [k for k, t in enumerate(thetas) if t is not None]
     if not shaped:
         raise ValueError("the cross-evaluation needs at least one shaped model")
@@ -290,6 +321,9 @@ def cross_evaluate_layers(layers, shift, scale, params: EnvParams, names: Sequen
         "mean_return": mean.tolist(),
         "others": {},
     }
+    if replicate is not None:
+        rep = replicate_comparison(cross.returns[index], replicate, z=z)
+        result["replicate"] = {k: v for k, v in rep.items() if k != "outcome"}
     values = np.nan_to_num(stats["collision_value"])
     for k, t in enumerate(thetas):
         if t is None:
@@ -302,15 +336,37 @@ def cross_evaluate_layers(layers, shift, scale, params: EnvParams, names: Sequen
 
 def cross_evaluate_zoo(zoo, preset: str, *, episodes: int = 200, seed: int = 0,
                        pedestrian: str | None = None, z: float = Z_SIGNIFICANT,
-                       shield: bool = False) -> dict:
+                       shield: bool = False, replicate=None) -> dict:
     """``cross_evaluate_layers`` for a loaded ``jaxcross.zoo.Zoo`` (the preset's own pedestrian,
-    or a named one)."""
+    or a named one); with ``replicate`` (a loaded zoo of the same shaped variants, trained
+    again), ``replicate_comparison`` on the same episodes as well."""
     layers, shift, scale = zoo_layers(zoo)
     params = params_for_models(zoo.models, preset, pedestrian, **zoo.observation)
     thetas = [m.theta if m.reward == "shaped" else None for m in zoo.models]
+    rep = None
+    if replicate is not None:
+        rep = shaped_returns(replicate, [t for t in thetas if t is not None], preset,
+                             pedestrian, episodes=episodes, seed=seed, shield=shield)
     result = cross_evaluate_layers(layers, shift, scale, params, zoo.names, thetas, preset,
-                                   episodes=episodes, seed=seed, z=z, shield=shield)
+                                   episodes=episodes, seed=seed, z=z, shield=shield,
+                                   replicate=rep)
     return {"pedestrian": pedestrian or "preset", **result}
+
+
+def shaped_returns(zoo, thetas: Sequence, preset: str, pedestrian: str | None = None,
+                   **rollout) -> np.ndarray:
+    """[P, P, n]: a zoo's shaped policies under the rewards of ``thetas`` (``cross_returns``'s
+    ``returns``); ValueError unless the zoo's shaped variants are those θ, in that order."""
+    shaped = [k for k, m in enumerate(zoo.models) if m.reward == "shaped"]
+    if [tuple(zoo.models[k].theta) for k in shaped] != [tuple(t) for t in thetas]:
+        raise ValueError("the replicate must hold the same shaped variants as the zoo (the same "
+                         "θ, in the same order)")
+    layers, shift, scale = zoo_layers(zoo)
+    layers = [(w[np.asarray(shaped)], b[np.asarray(shaped)]) for w, b in layers]
+    params = params_for_models([zoo.models[k] for k in shaped], preset, pedestrian,
+                               **zoo.observation)
+    return cross_returns(layers, shift, scale, params, variant_table(preset, thetas),
+                         **rollout).returns
 
 
 def summary_lines(result: dict) -> list[str]:
@@ -332,4 +388,14 @@ def summary_lines(result: dict) -> list[str]:
         f"skill and lean (return points): the policies' skills spread by sd "
         f"{result['skill_sd']:.2f}; a policy's lean towards its own reward is "
         f"{result['own_lean']:+.2f} on average (the rest's sd {result['rest_sd']:.2f})",
-    ]
+    ] + _replicate_lines(result.get("replicate"))
+
+
+def _replicate_lines(rep: dict | None) -> list[str]:
+    if rep is None:
+        return []
+    return [f"against the replicate (the same variants trained again): under its own reward a "
+            f"variant differs from its replicate in {rep['differs']:.1%} (wins {rep['win']:.1%}, "
+            f"loses {rep['loss']:.1%}); pairwise win rate {rep['pairwise_other_variants']:.1%} "
+            f"against the replicate's other variants, {rep['pairwise_same_variant']:.1%} "
+            f"against its own"]
