@@ -6,7 +6,8 @@
   ≤ 2% collisions (avoidable ones for the darting pedestrian: ``jaxcross.learn.evaluate``'s
   adversarial check); ``gate_on_mixture``: that count on the training mixture;
 * ``cross``: the cross-evaluation (``jaxcross.learn.crosseval``) — own-best share and pairwise win
-  rate, on all and on collision-free episodes — on the run's training pedestrian;
+  rate, on all and on collision-free episodes, the rewards' agreement, the median own rank and
+  the skill-and-lean split — on the run's training pedestrian;
 * ``theta_axes``: for each θ axis the behaviours it governs (``plots.GOVERNED``) on the mixture,
   the means of the 25 variants at θ = +2 and of the 25 at θ = −2 and their relative difference
   (+2 − −2) / mean(|+2|, |−2|);
@@ -145,7 +146,9 @@ def main(argv: list[str] | None = None) -> int:
                     "own_best_share": cross["own_best_share"],
                     "pairwise_win_rate": cross["pairwise_win_rate"],
                     "collision_free": cross["collision_free"],
-                    "best_policies": cross["best_policies"][:5]}
+                    "best_policies": cross["best_policies"][:5],
+                    **{k: cross[k] for k in ("reward_agreement", "median_own_rank", "skill_sd",
+                                             "own_lean", "rest_sd")}}
 
     models = plots.variant_models(suite["mixture"])
     out["theta_axes"] = theta_axes(models)
