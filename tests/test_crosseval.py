@@ -241,7 +241,7 @@ def test_identical_copies_tie(shared_data, tmp_path):
     assert data["own_best_share"] == 1.0 and data["pairwise_win_rate"] == 0.5
     assert data["collision_free"] == {"own_best_share": 1.0, "pairwise_win_rate": 0.5}
     assert data["median_own_rank"] == 1.0 and data["reward_agreement"] == "nan"  # no order at all
-    assert data["skill_sd"] == data["own_lean"] == data["rest_sd"] == 0.0  # copies: no skill, no lean
+    assert data["skill_sd"] == data["own_lean"] == data["rest_sd"] == 0.0  # copies: no lean
     assert data["replicate"] == {"differs": 0.0, "win": 0.0, "loss": 0.0,  # itself, replicated
                                  "pairwise_same_variant": 0.5, "pairwise_other_variants": 0.5}
     assert data["episodes"] == 6 and data["seed"] == 2 and data["preset"] == "paper"
