@@ -1,5 +1,6 @@
 """What each θ's reward asks of the car, free of learning: ``python benchmarks/reward_optimum.py
-[--pedestrian paper] [--episodes 10] [--seed 11] [--zoo RUN] [--json OUT]``.
+[--pedestrian paper] [--episodes 10] [--seed 11] [--futures K [--replan R]] [--zoo RUN]
+[--json OUT]``.
 
 For each θ axis, the two rewards at its ends (θ = −2 and θ = +2, the other two θ at 0) plan
 every episode of the draw tables with ``jaxcross.learn.planner`` (the cross-entropy method,
@@ -9,7 +10,10 @@ rollout (``jaxcross.learn.evaluate.rollout_plans``), which gives:
 * the best drive known for each reward and episode: the best, under that reward, of the plans
   that all six searches found for the episode (``search_gain``: how much this pooling adds to
   a reward's own search, on average: the search's noise). With ``--futures K`` each search
-  plans for K unseen walks (``PlannerConfig.futures``) and its own plan is the drive;
+  plans for K unseen walks (``PlannerConfig.futures``) and its own plan is the drive; with
+  ``--replan R`` as well the car re-plans every R steps from what it has seen of the walk
+  (``planner.plan_closed_loop``, up to ``--until``): the drive of a car that reacts, knowing
+  the pedestrian's law and not the walk;
 * ``behaviour``: the metrics the axis governs (``plots.GOVERNED``) for both ends' best drives,
   and their relative difference (+2 − −2) / mean(|+2|, |−2|), as
   ``benchmarks/zoo_quality.py`` reports them for a zoo;
@@ -42,7 +46,7 @@ from jaxcross.core import presets
 from jaxcross.io import strict_json
 from jaxcross.learn import crosseval
 from jaxcross.learn import evaluate as ev
-from jaxcross.learn.planner import PlannerConfig, plan_episode
+from jaxcross.learn.planner import PlannerConfig, plan_closed_loop, plan_episode
 from jaxcross.spec import theta_name
 from jaxcross.view import plots
 from jaxcross.zoo import ZooError, load
@@ -59,11 +63,18 @@ def corner_thetas() -> list[tuple[int, int, int]]:
     return out
 
 
-def plan_all(params, spawn, steps, cfg: PlannerConfig) -> np.ndarray:
-    """int32[2, episodes, horizon]: the best plan of every episode of the tables."""
-    plans = [np.asarray(plan_episode(params, spawn[:, e], steps[:, e], jax.random.key(e),
-                                     cfg)[0]) for e in range(spawn.shape[1])]
-    return np.stack(plans, axis=1)
+def plan_all(params, spawn, steps, cfg: PlannerConfig, replan: int = 0,
+             until: int = 0) -> np.ndarray:
+    """int32[2, episodes, horizon]: the best plan of every episode of the tables (with
+    ``replan``, the closed-loop drive)."""
+    def one(e):
+        if replan:
+            return plan_closed_loop(params, spawn[:, e], steps[:, e], jax.random.key(e), cfg,
+                                    replan=replan, until=until)
+        return np.asarray(plan_episode(params, spawn[:, e], steps[:, e], jax.random.key(e),
+                                       cfg)[0])
+
+    return np.stack([one(e) for e in range(spawn.shape[1])], axis=1)
 
 
 def zoo_rows(zoo, thetas) -> np.ndarray:
@@ -98,14 +109,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--futures", type=int, default=0,
                         help="plan for this many unseen walks instead of the episode's own "
                         "(0: the future known)")
+    parser.add_argument("--iterations", type=int, default=PlannerConfig.iterations,
+                        help="search iterations per plan")
+    parser.add_argument("--replan", type=int, default=0,
+                        help="with --futures: re-plan every this many steps from the walk seen "
+                        "so far (0: one plan at the start)")
+    parser.add_argument("--until", type=int, default=320,
+                        help="with --replan: the last step a re-plan starts at")
     parser.add_argument("--zoo", help="a run folder or zoo file whose models of these θ to "
                         "drive on the same episodes")
     parser.add_argument("--json", type=Path, help="also write the JSON here")
     args = parser.parse_args(argv)
     if args.episodes < 2:
         parser.error("--episodes must be at least 2")
+    if args.replan < 0 or (args.replan and not args.futures):
+        parser.error("--replan must be at least 0, and needs --futures")
     try:
-        cfg = PlannerConfig(samples=args.samples, futures=args.futures)
+        cfg = PlannerConfig(samples=args.samples, futures=args.futures,
+                            iterations=args.iterations,
+                            elites=min(PlannerConfig.elites, args.samples))
     except ValueError as err:
         parser.error(str(err))
     thetas = corner_thetas()
@@ -122,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     plans, returns = [], []  # per search: plans [2, E, H]; returns [rewards, 2, E]
     for p in params:
-        plans.append(plan_all(p, spawn, steps, cfg))
+        plans.append(plan_all(p, spawn, steps, cfg, args.replan, args.until))
         acc = jax.device_get(ev.rollout_plans(plans[-1], p, spawn, steps,
                                               crosseval.variant_step_rewards, table))
         returns.append(np.moveaxis(acc["variant_returns"], -1, 0))
@@ -142,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     pooled_own = np.moveaxis(np.diagonal(pooled_returns, axis1=0, axis2=1), -1, 0)
     flat = lambda x: x.reshape(*x.shape[:-2], -1)  # noqa: E731
     out = {"pedestrian": args.pedestrian, "episodes_per_direction": args.episodes,
-           "seed": args.seed, "planner": vars(cfg), "behaviour": {}, "cross": {},
+           "seed": args.seed, "planner": vars(cfg), "replan": args.replan,
+           "until": args.until if args.replan else None, "behaviour": {}, "cross": {},
            "outcomes": {}, "search_gain": float(np.mean(pooled_own - own_search))}
     for axis, (name, governed) in enumerate(plots.GOVERNED.items()):
         low, high = 2 * axis, 2 * axis + 1

@@ -14,6 +14,7 @@ from jaxcross.learn.planner import (
     FULL_AHEAD,
     MISSED_GOAL,
     PlannerConfig,
+    plan_closed_loop,
     plan_episode,
     segment_plan,
 )
@@ -55,6 +56,45 @@ def test_segments_play_in_order_then_straight_ahead():
     plan = segment_plan(1, np.array([4, 24]), np.array([2, 3]), 8)
     np.testing.assert_array_equal(plan, [4, 4, 24, 24, 24, FULL_AHEAD[1], FULL_AHEAD[1],
                                          FULL_AHEAD[1]])
+
+
+def test_segments_can_start_later():
+    plan = segment_plan(0, np.array([4, 24]), np.array([2, 1]), 7, start=3)
+    np.testing.assert_array_equal(plan[3:], [4, 4, 24, FULL_AHEAD[0]])
+
+
+def test_a_replan_keeps_the_drive_so_far_and_the_walk_so_far():
+    """Re-planned at step 300 after a straight drive whose episode ended long before (at the
+    goal one way, in a collision the other): the plan keeps the drive's first 300 steps, and
+    every walk the planner drew keeps the episode's own draws before step 300, so every plan
+    scores what the straight drive really got."""
+    spawn, steps = jax.device_get(ev.episode_tables(0, 8, HORIZON))
+    acc = jax.device_get(ev.rollout_plans(straight_plans(8), PARAMS, spawn, steps))
+    e = int(np.flatnonzero(acc["goal"].any(axis=0) & acc["collision"].any(axis=0))[0])
+    assert acc["steps"][:, e].max() < 300
+    cfg = PlannerConfig(samples=16, elites=4, iterations=2, futures=3)
+    prefix = straight_plans(1)[:, 0]
+    plans, score = jax.device_get(plan_episode(PARAMS, spawn[:, e], steps[:, e],
+                                               jax.random.key(1), cfg, start=300,
+                                               prefix=prefix))
+    np.testing.assert_array_equal(plans[:, :300], prefix[:, :300])
+    real = np.where(acc["goal"][:, e], acc["return"][:, e], acc["return"][:, e] - MISSED_GOAL)
+    np.testing.assert_allclose(score, real, rtol=1e-6)
+
+
+def test_a_closed_loop_drive_escapes_what_straight_ahead_hits_and_needs_futures():
+    spawn, steps = jax.device_get(ev.episode_tables(1, 64, HORIZON))
+    acc = jax.device_get(ev.rollout_plans(straight_plans(64), PARAMS, spawn, steps))
+    d, e = map(int, np.argwhere(acc["collision"])[0])
+    cfg = PlannerConfig(samples=128, elites=16, iterations=6, futures=4)
+    drive = plan_closed_loop(PARAMS, spawn[:, e], steps[:, e], jax.random.key(0), cfg,
+                             replan=60, until=240)
+    replay = jax.device_get(ev.rollout_plans(drive[:, None], PARAMS, spawn[:, e:e + 1],
+                                             steps[:, e:e + 1]))
+    assert replay["goal"][d, 0] and not replay["collision"][d, 0]
+    with pytest.raises(ValueError, match="futures >= 1"):
+        plan_closed_loop(PARAMS, spawn[:, e], steps[:, e], jax.random.key(0),
+                         PlannerConfig(samples=16, elites=4), replan=10, until=20)
 
 
 def test_the_planner_escapes_a_pedestrian_that_straight_ahead_hits():

@@ -14,8 +14,10 @@ A planner that knows the future needs no safety margin, so its drives are an opt
 how each θ's reward would have the car trade speed, distance and steering when nothing is
 uncertain. With ``futures`` it plans for walks it has not seen instead (the spawn known, the
 pedestrian's draws fresh), so the plan must keep clear of every likely walk, and the rewards'
-trade-offs between margins of speed, distance and steering show. ``benchmarks/reward_optimum.py``
-compares them across θ.
+trade-offs between margins of speed, distance and steering show. ``plan_closed_loop`` plans
+again as the walk unfolds (model-predictive control): each re-plan keeps the drive and the walk so
+far and draws only the future afresh, so the car reacts to what it sees, as a learned car can.
+``benchmarks/reward_optimum.py`` compares them across θ.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxcross.core.draws import uniform
 from jaxcross.core.types import EnvParams
@@ -68,37 +71,66 @@ class PlannerConfig:
                              f"0, got {self.smoothing} and {self.futures}")
 
 
-def segment_plan(direction, actions, durations, horizon: int) -> jax.Array:
-    """int32[horizon]: piece k's action for its ``durations[k]`` steps, in order, then straight
-    ahead at full speed."""
-    ends = jnp.cumsum(durations)
+def segment_plan(direction, actions, durations, horizon: int, start=0) -> jax.Array:
+    """int32[horizon]: from step ``start`` on, piece k's action for its ``durations[k]`` steps,
+    in order, then straight ahead at full speed (the steps before ``start`` play piece 0; a
+    re-plan puts the drive so far there)."""
+    ends = start + jnp.cumsum(durations)
     piece = jnp.sum(jnp.arange(horizon)[:, None] >= ends[None, :], axis=1)
     ahead = jnp.where(direction == 0, FULL_AHEAD[0], FULL_AHEAD[1])
     return jnp.where(piece < actions.shape[0],
                      actions[jnp.minimum(piece, actions.shape[0] - 1)], ahead).astype(jnp.int32)
 
 
-def plan_episode(params: EnvParams, spawn, steps, key, cfg: PlannerConfig = PlannerConfig()):
+def plan_episode(params: EnvParams, spawn, steps, key, cfg: PlannerConfig = PlannerConfig(),
+                 *, start: int = 0, prefix=None):
     """The best plans found for one episode in both directions: (plans int32[2, horizon],
     scores [2]: the return, less ``MISSED_GOAL`` where the goal is never reached, averaged
     over the walks ``cfg.futures`` draws when it draws them). ``spawn``
     [2, RESET_DRAWS] and ``steps`` [2, horizon, PED_DRAWS] are the episode's rows of the draw
-    tables; the horizon must cover the params' time limit."""
-    return _plan(params, jnp.asarray(spawn), jnp.asarray(steps), key, cfg)
+    tables; the horizon must cover the params' time limit. With ``start`` > 0 the drive's first
+    ``start`` steps are ``prefix``'s (int32[2, horizon]) and the walks drawn for ``futures``
+    keep the episode's own draws before ``start``: a re-plan at step ``start``, knowing the past
+    and not the future (``plan_closed_loop``)."""
+    horizon = np.shape(steps)[1]
+    prefix = np.zeros((2, horizon), np.int32) if prefix is None else prefix
+    return _plan(params, jnp.asarray(spawn), jnp.asarray(steps), key, cfg,
+                 jnp.asarray(start, jnp.int32), jnp.asarray(prefix, jnp.int32))
+
+
+def plan_closed_loop(params: EnvParams, spawn, steps, key, cfg: PlannerConfig, *,
+                     replan: int, until: int) -> np.ndarray:
+    """int32[2, horizon]: the drive of a car that plans for ``cfg.futures`` unseen walks, drives
+    ``replan`` steps of its plan, sees where the pedestrian went and plans again from there
+    (model-predictive control), up to step ``until``; the last plan drives the rest. Only the
+    episode's own draws before each re-plan reach the planner, so the drive reacts to the walk
+    as it unfolds and knows nothing of what is to come."""
+    if cfg.futures < 1 or replan < 1:
+        raise ValueError(f"a closed-loop plan needs futures >= 1 and replan >= 1, got "
+                         f"{cfg.futures} and {replan}")
+    drive = None
+    for k, start in enumerate(range(0, max(until, 1), replan)):
+        drive, _ = plan_episode(params, spawn, steps, jax.random.fold_in(key, k), cfg,
+                                start=start, prefix=drive)
+    return np.asarray(drive)
 
 
 @functools.partial(jax.jit, static_argnames=("cfg",))
-def _plan(params, spawn, steps, key, cfg: PlannerConfig):
+def _plan(params, spawn, steps, key, cfg: PlannerConfig, replan_at, prefix):
     n, horizon = cfg.samples, steps.shape[1]
     key, k_futures = jax.random.split(key)
-    walks = (uniform(k_futures, (2, cfg.futures, *steps.shape[1:])) if cfg.futures
-             else steps[:, None])  # [2, K, horizon, PED_DRAWS]
+    past = (jnp.arange(horizon) < replan_at)[None, None, :, None]
+    walks = (jnp.where(past, steps[:, None],
+                       uniform(k_futures, (2, cfg.futures, *steps.shape[1:])))
+             if cfg.futures else steps[:, None])  # [2, K, horizon, PED_DRAWS]
     per_plan = walks.shape[1]
     spawn_nk = jnp.broadcast_to(spawn[:, None], (2, n * per_plan, spawn.shape[-1]))
     steps_nk = jnp.broadcast_to(walks[:, None], (2, n, *walks.shape[1:])).reshape(
         2, n * per_plan, *walks.shape[2:])
-    plans_of = jax.vmap(jax.vmap(lambda d, a, t: segment_plan(d, a, t, horizon),
-                                 in_axes=(None, 0, 0)))
+    before = jnp.arange(horizon) < replan_at
+    plans_of = jax.vmap(jax.vmap(
+        lambda d, a, t: jnp.where(before, prefix[d], segment_plan(d, a, t, horizon, replan_at)),
+        in_axes=(None, 0, 0)))
     directions = jnp.arange(2)
 
     def scored(actions, durations):
@@ -136,4 +168,5 @@ def _plan(params, spawn, steps, key, cfg: PlannerConfig):
     return plans_of(directions, actions[:, None], durations[:, None])[:, 0], score
 
 
-__all__ = ["PlannerConfig", "segment_plan", "plan_episode", "FULL_AHEAD", "MISSED_GOAL"]
+__all__ = ["PlannerConfig", "segment_plan", "plan_episode", "plan_closed_loop", "FULL_AHEAD",
+           "MISSED_GOAL"]
