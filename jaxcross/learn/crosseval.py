@@ -217,9 +217,8 @@ def replicate_comparison(returns, replicate, z: float = Z_SIGNIFICANT) -> dict:
     both = _finite(np.concatenate([returns, replicate]),
                    collision_values(np.concatenate([returns, replicate])))
     own, other = both[:p], both[p:]
-    same = np.array([paired_outcomes(own[i, i], other[i, i], z=z) for i in range(p)])
-    off = ~np.eye(p, dtype=bool)
     versus = np.stack([paired_outcomes(own[i, i][None, :], other[:, i], z=z) for i in range(p)])
+    same, off = np.diag(versus), ~np.eye(p, dtype=bool)  # πᵢ against its own replicate
     score = lambda o: float(((o + 1) / 2.0).mean()) if o.size else float("nan")  # noqa: E731
     return {"outcome": same, "differs": float(np.mean(same != 0)), "win": float(np.mean(same > 0)),
             "loss": float(np.mean(same < 0)), "pairwise_same_variant": score(same),

@@ -119,15 +119,16 @@ def plan_closed_loop(params: EnvParams, spawn, steps, key, cfg: PlannerConfig, *
 def _plan(params, spawn, steps, key, cfg: PlannerConfig, replan_at, prefix):
     n, horizon = cfg.samples, steps.shape[1]
     key, k_futures = jax.random.split(key)
-    past = (jnp.arange(horizon) < replan_at)[None, None, :, None]
-    walks = (jnp.where(past, steps[:, None],
+    # A re-plan replays the drive and the walk so far from the episode's start: the rollout
+    # engine starts episodes only from their draw tables, not from a mid-episode state.
+    before = jnp.arange(horizon) < replan_at
+    walks = (jnp.where(before[None, None, :, None], steps[:, None],
                        uniform(k_futures, (2, cfg.futures, *steps.shape[1:])))
              if cfg.futures else steps[:, None])  # [2, K, horizon, PED_DRAWS]
     per_plan = walks.shape[1]
     spawn_nk = jnp.broadcast_to(spawn[:, None], (2, n * per_plan, spawn.shape[-1]))
     steps_nk = jnp.broadcast_to(walks[:, None], (2, n, *walks.shape[1:])).reshape(
         2, n * per_plan, *walks.shape[2:])
-    before = jnp.arange(horizon) < replan_at
     plans_of = jax.vmap(jax.vmap(
         lambda d, a, t: jnp.where(before, prefix[d], segment_plan(d, a, t, horizon, replan_at)),
         in_axes=(None, 0, 0)))
