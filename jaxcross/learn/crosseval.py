@@ -214,8 +214,8 @@ def replicate_comparison(returns, replicate, z: float = Z_SIGNIFICANT) -> dict:
     if returns.shape != replicate.shape or returns.shape[1] != p:
         raise ValueError(f"need two [P, P, n] return arrays of one shape; got {returns.shape} "
                          f"and {replicate.shape}")
-    both = _finite(np.concatenate([returns, replicate]),
-                   collision_values(np.concatenate([returns, replicate])))
+    both = np.concatenate([returns, replicate])
+    both = _finite(both, collision_values(both))
     own, other = both[:p], both[p:]
     versus = np.stack([paired_outcomes(own[i, i][None, :], other[:, i], z=z) for i in range(p)])
     same, off = np.diag(versus), ~np.eye(p, dtype=bool)  # πᵢ against its own replicate
